@@ -1,0 +1,41 @@
+"""Canonical channel order of a sample and the storage convention on disk.
+
+A sample is ``(T, C, H, W)`` with the channels below; values are floats in [0, 1] once loaded.
+On disk the values are ``uint8`` holding ``round(value * STORAGE_SCALE)``; ``STORAGE_SCALE = 254``
+makes 0, 0.5 (unknown) and 1 exactly representable.
+"""
+
+from __future__ import annotations
+
+CHANNELS: tuple[str, ...] = (
+    "occupancy",
+    "free",
+    "vehicle",
+    "pedestrian",
+    "cyclist",
+    "static",
+    "unknown",
+)
+"""All seven channels in their canonical order (index = position)."""
+
+SEMANTIC_CLASSES: tuple[str, ...] = CHANNELS[1:]
+"""The six one-hot semantic classes."""
+
+OCCUPANCY = "occupancy"
+STORAGE_SCALE = 254
+STORAGE_DTYPE = "uint8"
+
+CHANNEL_INDEX: dict[str, int] = {name: i for i, name in enumerate(CHANNELS)}
+
+
+def channel_indices(names: "list[str] | tuple[str, ...]", *, available: "tuple[str, ...]" = CHANNELS) -> list[int]:
+    """Indices of ``names`` in ``available``; raises :class:`~ogm_lightning.errors.ConfigError` naming
+    the unknown channel and listing the valid ones."""
+    from ogm_lightning.errors import ConfigError
+
+    out = []
+    for n in names:
+        if n not in available:
+            raise ConfigError(f"unknown channel {n!r}; valid channels: {', '.join(available)}")
+        out.append(available.index(n))
+    return out
