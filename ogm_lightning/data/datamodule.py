@@ -1,0 +1,217 @@
+"""LightningDataModule serving ``(input, target)`` OGM sequences from a data set directory."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import lightning as L
+import numpy as np
+import torch
+from torch.utils.data import DataLoader, Dataset
+
+from ogm_lightning.channels import SEMANTIC_CLASSES, STORAGE_SCALE, channel_indices
+from ogm_lightning.data.format import Manifest, open_split
+from ogm_lightning.data.generate import SyntheticConfig, generate_dataset
+from ogm_lightning.data.validate import validate_dataset
+from ogm_lightning.errors import ConfigError, DataError
+
+
+def default_cache_dir() -> Path:
+    """``$OGM_LIGHTNING_CACHE`` or ``~/.cache/ogm_lightning`` (``$XDG_CACHE_HOME`` respected)."""
+    env = os.environ.get("OGM_LIGHTNING_CACHE")
+    if env:
+        return Path(env).expanduser()
+    base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
+    return Path(base) / "ogm_lightning"
+
+
+class OGMSequenceDataset(Dataset):
+    """Windows of one split, read lazily from the memory-mapped array.
+
+    Each item is ``(input, target)``:
+        input: float32 ``(frames, len(input_channels), H, W)`` in [0, 1]
+        target: float32 ``(frames, len(target_channels), H, W)`` in [0, 1]
+    with ``frames`` the first ``frames`` frames of the stored sequence.
+
+    The array is opened in each process on first access, so DataLoader workers share the page cache
+    rather than receiving a pickled copy of the data.
+    """
+
+    def __init__(self, manifest: Manifest, split: str, frames: int, input_idx: list[int], target_idx: list[int]):
+        self.manifest, self.split, self.frames = manifest, split, frames
+        self.input_idx, self.target_idx = input_idx, target_idx
+        self._n = manifest.splits[split].num_sequences
+        self._arr: np.ndarray | None = None
+
+    def __len__(self) -> int:
+        return self._n
+
+    def __getstate__(self) -> dict:
+        state = self.__dict__.copy()
+        state["_arr"] = None  # never pickle the memmap into workers
+        return state
+
+    def __getitem__(self, i: int) -> tuple[torch.Tensor, torch.Tensor]:
+        if self._arr is None:
+            self._arr = open_split(self.manifest, self.split)
+        seq = torch.from_numpy(np.array(self._arr[i, : self.frames]))  # copy: the memmap is read-only
+        seq = seq.float().div_(STORAGE_SCALE)
+        return seq[:, self.input_idx].contiguous(), seq[:, self.target_idx].contiguous()
+
+
+class OGMDataModule(L.LightningDataModule):
+    """Serves ``(input, target)`` batches ``(B, T, C, H, W)`` float in [0, 1].
+
+    ``T = context + horizon`` for train/val (and ``context + test_horizon`` for test/predict). The
+    input holds every frame (the model sees ground truth for the first ``context`` frames, and
+    scheduled sampling may use later ones during training); the target holds the chosen channels of
+    every frame, the task decides which of them it scores.
+
+    Args:
+        root: data set directory; ``None`` uses ``cache_dir`` and generates ``synthetic`` there on
+            first use (with a progress bar), then reuses it.
+        context: observed frames (τ).
+        horizon: predicted frames during training and validation.
+        test_horizon: predicted frames for ``test`` / ``predict`` (the study: 15).
+        batch_size: sequences per batch.
+        num_workers: DataLoader worker processes.
+        input_channels: channels fed to the model (the study: occupancy only).
+        target_channels: channels the heads predict, in head order.
+        test_split: split used by ``test`` (``test_long`` for 5 → 15, ``test`` for 5 → 5).
+        predict_split: split used by ``predict``.
+        synthetic: what to generate when ``root`` is ``None``.
+        cache_dir: where generated data sets live (default: :func:`default_cache_dir`).
+        validate: ``"full"`` scans every value before training; ``"header"`` checks manifest and
+            array headers only (for very large, already checked data sets).
+        generation_workers: worker processes for generating the synthetic set.
+    """
+
+    def __init__(
+        self,
+        root: str | None = None,
+        context: int = 5,
+        horizon: int = 5,
+        test_horizon: int = 15,
+        batch_size: int = 8,
+        num_workers: int = 0,
+        input_channels: list[str] | None = None,
+        target_channels: list[str] | None = None,
+        test_split: str = "test_long",
+        predict_split: str = "test_long",
+        synthetic: SyntheticConfig | None = None,
+        cache_dir: str | None = None,
+        validate: str = "full",
+        generation_workers: int | None = None,
+    ) -> None:
+        super().__init__()
+        self.root = root
+        self.context, self.horizon, self.test_horizon = context, horizon, test_horizon
+        self.batch_size, self.num_workers = batch_size, num_workers
+        self.input_channels = list(input_channels or ["occupancy"])
+        self.target_channels = list(target_channels or ["occupancy"])
+        self.test_split, self.predict_split = test_split, predict_split
+        self.synthetic = synthetic or SyntheticConfig()
+        self.cache_dir = cache_dir
+        self.validate = validate
+        self.generation_workers = generation_workers
+        self.manifest: Manifest | None = None
+        self._check_options()
+
+    def _check_options(self) -> None:
+        for name in ("context", "horizon", "test_horizon", "batch_size"):
+            if getattr(self, name) < 1:
+                raise ConfigError(f"data.{name} must be >= 1, got {getattr(self, name)}")
+        if self.num_workers < 0:
+            raise ConfigError(f"data.num_workers must be >= 0, got {self.num_workers}")
+        channel_indices(self.input_channels)
+        channel_indices(self.target_channels)
+        if self.validate not in ("full", "header"):
+            raise ConfigError(f"data.validate must be 'full' or 'header', got {self.validate!r}")
+        if self.root is not None and not Path(self.root).expanduser().exists():
+            raise DataError(f"data.root {self.root!r} does not exist (expected a data set directory)")
+
+    # ------------------------------------------------------------------ locating the data set
+    @property
+    def dataset_dir(self) -> Path:
+        """The data set directory in use (the cache entry when ``root`` is ``None``)."""
+        if self.root is not None:
+            return Path(self.root).expanduser()
+        base = Path(self.cache_dir).expanduser() if self.cache_dir else default_cache_dir()
+        return base / "datasets" / f"{self.synthetic.world}-{self.synthetic.cache_key()}"
+
+    def prepare_data(self) -> None:
+        """Generate the default synthetic data set on first use (rank 0 only)."""
+        if self.root is None and not (self.dataset_dir / "manifest.json").exists():
+            generate_dataset(self.synthetic, self.dataset_dir, workers=self.generation_workers)
+
+    def _frames(self, stage: str) -> int:
+        return self.context + (self.test_horizon if stage in ("test", "predict") else self.horizon)
+
+    def setup(self, stage: str | None = None) -> None:
+        if self.root is None and not (self.dataset_dir / "manifest.json").exists():
+            self.prepare_data()
+        needs: dict[str, int] = {}
+        if stage in (None, "fit"):
+            needs.update(train=self._frames("fit"), val=self._frames("fit"))
+        if stage == "validate":
+            needs["val"] = self._frames("fit")
+        if stage in (None, "test"):
+            needs[self.test_split] = self._frames("test")
+        if stage in (None, "predict"):
+            needs[self.predict_split] = self._frames("predict")
+        manifest = validate_dataset(
+            self.dataset_dir, splits=list(needs), min_length=needs, deep=self.validate == "full"
+        )
+        self._check_channels(manifest)
+        self.manifest = manifest
+
+    def _check_channels(self, manifest: Manifest) -> None:
+        for role, names in (("input_channels", self.input_channels), ("target_channels", self.target_channels)):
+            missing = [c for c in names if c not in manifest.channels]
+            if missing:
+                raise DataError(f"{manifest.path}: data.{role} {missing} are not in the data set {list(manifest.channels)}")
+            if not manifest.semantic_available:
+                sem = [c for c in names if c in SEMANTIC_CLASSES]
+                if sem:
+                    raise DataError(
+                        f"{manifest.path}: data.{role} asks for semantic channels {sem}, "
+                        "but this data set has no semantic labels (semantic_available: false)"
+                    )
+
+    # ------------------------------------------------------------------ loaders
+    def dataset(self, split: str, frames: int) -> OGMSequenceDataset:
+        """The windows of ``split``, each cut to its first ``frames`` frames."""
+        if self.manifest is None:
+            self.setup(None)
+        assert self.manifest is not None
+        return OGMSequenceDataset(
+            self.manifest,
+            split,
+            frames,
+            channel_indices(self.input_channels, available=self.manifest.channels),
+            channel_indices(self.target_channels, available=self.manifest.channels),
+        )
+
+    def _loader(self, split: str, frames: int, shuffle: bool) -> DataLoader:
+        return DataLoader(
+            self.dataset(split, frames),
+            batch_size=self.batch_size,
+            shuffle=shuffle,
+            num_workers=self.num_workers,
+            persistent_workers=self.num_workers > 0,
+            pin_memory=torch.cuda.is_available(),
+            drop_last=False,
+        )
+
+    def train_dataloader(self) -> DataLoader:
+        return self._loader("train", self._frames("fit"), shuffle=True)
+
+    def val_dataloader(self) -> DataLoader:
+        return self._loader("val", self._frames("fit"), shuffle=False)
+
+    def test_dataloader(self) -> DataLoader:
+        return self._loader(self.test_split, self._frames("test"), shuffle=False)
+
+    def predict_dataloader(self) -> DataLoader:
+        return self._loader(self.predict_split, self._frames("predict"), shuffle=False)

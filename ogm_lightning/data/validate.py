@@ -1,0 +1,88 @@
+"""Strict validation of a data set directory before anything trains on it.
+
+Every problem raises :class:`~ogm_lightning.errors.DataError` with the file, the field or index and
+what was expected. The deep pass streams the arrays in chunks, so memory stays bounded for
+Waymo-sized sets.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+
+import numpy as np
+
+from ogm_lightning.channels import SEMANTIC_CLASSES, STORAGE_SCALE
+from ogm_lightning.data.format import Manifest, load_manifest, open_split
+from ogm_lightning.errors import DataError
+
+# Roughly 64 MiB of uint8 per chunk.
+_CHUNK_BYTES = 64 * 2**20
+
+
+def validate_dataset(
+    root: str | os.PathLike,
+    *,
+    splits: Sequence[str] | None = None,
+    min_length: dict[str, int] | None = None,
+    deep: bool = True,
+) -> Manifest:
+    """Check a data set and return its manifest.
+
+    Args:
+        root: data set directory.
+        splits: splits that must exist (default: every split the manifest lists).
+        min_length: per split, the minimum sequence length needed (``context + horizon``).
+        deep: also scan every value: range ``[0, STORAGE_SCALE]``, semantic channels one-hot
+            (exactly one class at full scale per cell) or all zero when the manifest marks them
+            absent.
+
+    Raises:
+        DataError: on the first problem found.
+    """
+    manifest = load_manifest(root)
+    wanted = list(splits) if splits is not None else list(manifest.splits)
+    for split in wanted:
+        arr = open_split(manifest, split)
+        need = (min_length or {}).get(split)
+        if need is not None and arr.shape[1] < need:
+            raise DataError(
+                f"{manifest.split_path(split)}: sequences have {arr.shape[1]} frames, but context + "
+                f"horizon needs {need} (split {split!r}); lower context/horizon or use longer sequences"
+            )
+        if deep:
+            _check_values(manifest, split, arr)
+    return manifest
+
+
+def _check_values(manifest: Manifest, split: str, arr: np.ndarray) -> None:
+    path = manifest.split_path(split)
+    sem = [i for i, c in enumerate(manifest.channels) if c in SEMANTIC_CLASSES]
+    per_seq = max(1, int(np.prod(arr.shape[1:])))
+    step = max(1, _CHUNK_BYTES // per_seq)
+    for start in range(0, arr.shape[0], step):
+        chunk = np.asarray(arr[start : start + step])
+        over = chunk > STORAGE_SCALE
+        if over.any():
+            n, t, c, y, x = np.argwhere(over)[0]
+            raise DataError(
+                f"{path}: value {chunk[n, t, c, y, x] / STORAGE_SCALE:.3f} outside [0, 1] at "
+                f"sequence {start + n}, frame {t}, channel {manifest.channels[c]!r}, cell ({y}, {x})"
+            )
+        if not sem:
+            continue
+        s = chunk[:, :, sem]
+        if manifest.semantic_available:
+            bad = ((s != 0) & (s != STORAGE_SCALE)).any(axis=2) | (
+                (s == STORAGE_SCALE).sum(axis=2, dtype=np.int16) != 1
+            )
+            what = "semantic channels are not one-hot (exactly one class per cell)"
+        else:
+            bad = (s != 0).any(axis=2)
+            what = "semantic channels are marked absent in the manifest but hold values"
+        if bad.any():
+            n, t, y, x = np.argwhere(bad)[0]
+            vals = {manifest.channels[i]: round(int(chunk[n, t, i, y, x]) / STORAGE_SCALE, 3) for i in sem}
+            raise DataError(
+                f"{path}: {what} at sequence {start + n}, frame {t}, cell ({y}, {x}): {vals}"
+            )

@@ -1,0 +1,104 @@
+"""Recurrent cells of PredRNN++ (Wang et al., 2018): the Causal LSTM and the Gradient Highway Unit.
+
+Both follow the authors' TensorFlow reference (``causal_lstm_cell.py``, ``gradient_highway_unit.py``)
+gate by gate; shapes are ``(B, C, H, W)`` feature maps on the patch grid.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import Tensor, nn
+
+
+def _conv(c_in: int, c_out: int, k: int) -> nn.Conv2d:
+    return nn.Conv2d(c_in, c_out, k, padding=k // 2)
+
+
+def _norm(channels: int, enabled: bool) -> nn.Module:
+    # The reference's ``tensor_layer_norm`` normalises each sample over (H, W, C): GroupNorm(1, C).
+    return nn.GroupNorm(1, channels) if enabled else nn.Identity()
+
+
+class CausalLSTMCell(nn.Module):
+    """Causal LSTM with a temporal memory ``c`` and a spatial memory ``m`` in cascade.
+
+    Args:
+        in_channels: channels of the input ``x``.
+        hidden: channels of ``h`` and ``c`` (this layer's width).
+        memory_in: channels of the incoming spatial memory ``m`` (the previous layer's width, or the
+            top layer's width for the bottom layer).
+        filter_size: odd kernel size of the state convolutions.
+        layer_norm: normalise every convolution output (GroupNorm over C, H, W).
+        forget_bias: added inside both forget gates (1.0 in the reference).
+
+    ``forward(x, h, c, m)`` with ``x: (B, in_channels, H, W)``, ``h, c: (B, hidden, H, W)``,
+    ``m: (B, memory_in, H, W)`` returns ``(h', c', m')`` each ``(B, hidden, H, W)``.
+    """
+
+    def __init__(
+        self,
+        in_channels: int,
+        hidden: int,
+        memory_in: int,
+        filter_size: int = 5,
+        layer_norm: bool = False,
+        forget_bias: float = 1.0,
+    ) -> None:
+        super().__init__()
+        self.hidden = hidden
+        self.forget_bias = forget_bias
+        k = filter_size
+        self.conv_x = _conv(in_channels, 7 * hidden, k)
+        self.conv_h = _conv(hidden, 4 * hidden, k)
+        self.conv_c = _conv(hidden, 3 * hidden, k)
+        self.conv_m = _conv(memory_in, 3 * hidden, k)
+        self.conv_c2m = _conv(hidden, 4 * hidden, k)
+        self.conv_om = _conv(hidden, hidden, k)
+        self.conv_cell = nn.Conv2d(2 * hidden, hidden, 1)
+        self.norm_x = _norm(7 * hidden, layer_norm)
+        self.norm_h = _norm(4 * hidden, layer_norm)
+        self.norm_c = _norm(3 * hidden, layer_norm)
+        self.norm_m = _norm(3 * hidden, layer_norm)
+        self.norm_c2m = _norm(4 * hidden, layer_norm)
+        self.norm_om = _norm(hidden, layer_norm)
+
+    def forward(self, x: Tensor, h: Tensor, c: Tensor, m: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+        i_x, g_x, f_x, o_x, i_x2, g_x2, f_x2 = torch.chunk(self.norm_x(self.conv_x(x)), 7, dim=1)
+        i_h, g_h, f_h, o_h = torch.chunk(self.norm_h(self.conv_h(h)), 4, dim=1)
+        i_c, g_c, f_c = torch.chunk(self.norm_c(self.conv_c(c)), 3, dim=1)
+        i_m, f_m, m_m = torch.chunk(self.norm_m(self.conv_m(m)), 3, dim=1)
+
+        i = torch.sigmoid(i_x + i_h + i_c)
+        f = torch.sigmoid(f_x + f_h + f_c + self.forget_bias)
+        g = torch.tanh(g_x + g_h + g_c)
+        c_new = f * c + i * g
+
+        i_c2, g_c2, f_c2, o_c = torch.chunk(self.norm_c2m(self.conv_c2m(c_new)), 4, dim=1)
+        ii = torch.sigmoid(i_c2 + i_x2 + i_m)
+        ff = torch.sigmoid(f_c2 + f_x2 + f_m + self.forget_bias)
+        gg = torch.tanh(g_c2 + g_x2)
+        m_new = ff * torch.tanh(m_m) + ii * gg
+
+        o = torch.tanh(o_x + o_h + o_c + self.norm_om(self.conv_om(m_new)))
+        h_new = o * torch.tanh(self.conv_cell(torch.cat([c_new, m_new], dim=1)))
+        return h_new, c_new, m_new
+
+
+class GHU(nn.Module):
+    """Gradient Highway Unit: ``z' = u ⊙ p + (1 − u) ⊙ z`` with ``p = tanh(·)``, ``u = σ(·)`` of
+    convolutions of the input ``x`` and the highway state ``z``.
+
+    ``forward(x, z)`` with ``x, z: (B, channels, H, W)`` returns ``z': (B, channels, H, W)``.
+    """
+
+    def __init__(self, channels: int, filter_size: int = 5, layer_norm: bool = False) -> None:
+        super().__init__()
+        self.conv_x = _conv(channels, 2 * channels, filter_size)
+        self.conv_z = _conv(channels, 2 * channels, filter_size)
+        self.norm_x = _norm(2 * channels, layer_norm)
+        self.norm_z = _norm(2 * channels, layer_norm)
+
+    def forward(self, x: Tensor, z: Tensor) -> Tensor:
+        p, u = torch.chunk(self.norm_x(self.conv_x(x)) + self.norm_z(self.conv_z(z)), 2, dim=1)
+        u = torch.sigmoid(u)
+        return u * torch.tanh(p) + (1 - u) * z

@@ -1,0 +1,31 @@
+"""Shared fixtures. W&B must be disabled before anything imports it."""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("WANDB_MODE", "disabled")
+os.environ.setdefault("WANDB_SILENT", "true")
+
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+import torch  # noqa: E402
+
+torch.set_num_threads(max(1, min(2, os.cpu_count() or 1)))
+
+
+@pytest.fixture(autouse=True)
+def _seed() -> None:
+    torch.manual_seed(0)
+    np.random.seed(0)
+
+
+@pytest.fixture(scope="session")
+def tiny_dataset(tmp_path_factory: pytest.TempPathFactory):
+    """A small toy-world data set (32×32 grids) shared by the data / task / CLI tests."""
+    from ogm_lightning.data.generate import SyntheticConfig, generate_dataset
+
+    out = tmp_path_factory.mktemp("data") / "tiny"
+    cfg = SyntheticConfig(world="toy", train=6, val=4, test=4, test_long=4, grid_size=128, seed=3)
+    generate_dataset(cfg, out, workers=0, progress=False)
+    return out

@@ -1,0 +1,197 @@
+"""On-disk format, atomic writing, validation and the DataModule."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from ogm_lightning.channels import CHANNELS, STORAGE_SCALE
+from ogm_lightning.data import (
+    DatasetWriter,
+    OGMDataModule,
+    SyntheticConfig,
+    generate_dataset,
+    load_manifest,
+    open_split,
+    validate_dataset,
+)
+from ogm_lightning.data.generate import plan_splits
+from ogm_lightning.errors import ConfigError, DataError
+
+
+def _copy(src: Path, tmp_path: Path) -> Path:
+    dst = tmp_path / "copy"
+    shutil.copytree(src, dst)
+    return dst
+
+
+def _edit_manifest(root: Path, **changes) -> None:
+    raw = json.loads((root / "manifest.json").read_text())
+    raw.update(changes)
+    (root / "manifest.json").write_text(json.dumps(raw))
+
+
+def test_generated_dataset_matches_manifest(tiny_dataset: Path) -> None:
+    m = validate_dataset(tiny_dataset)
+    assert m.channels == CHANNELS
+    assert {s: i.num_sequences for s, i in m.splits.items()} == {"train": 6, "val": 4, "test": 4, "test_long": 4}
+    assert m.splits["test_long"].sequence_length == 20
+    arr = open_split(m, "train")
+    assert arr.dtype == np.uint8 and arr.shape == (6, 10, 7, 128, 128)
+    assert m.generator["name"] == "toy" and m.seed == 3
+
+
+def test_class_counts_equal_a_recount(tiny_dataset: Path) -> None:
+    m = load_manifest(tiny_dataset)
+    for split in m.splits:
+        arr = np.asarray(open_split(m, split))
+        for ci, name in enumerate(m.channels[1:], start=1):
+            present = arr[:, :, ci] > STORAGE_SCALE // 2
+            c = m.class_counts[split][name]
+            assert c["cells"] == int(present.sum())
+            assert c["frames"] == int(present.any(axis=(2, 3)).sum())
+            assert c["samples"] == int(present.any(axis=(1, 2, 3)).sum())
+        occ = arr[:, :, 0] / STORAGE_SCALE
+        assert m.class_counts[split]["occupied"]["cells"] == int((occ >= 2 / 3).sum())
+
+
+def test_generation_is_deterministic_and_independent_of_workers(tmp_path: Path) -> None:
+    cfg = SyntheticConfig(train=3, val=3, test=3, test_long=1, seed=11)
+    a = generate_dataset(cfg, tmp_path / "a", workers=0, progress=False)
+    b = generate_dataset(cfg, tmp_path / "b", workers=2, progress=False)
+    for split in ("train", "val", "test", "test_long"):
+        assert (a / f"{split}.npy").read_bytes() == (b / f"{split}.npy").read_bytes()
+    c = generate_dataset(SyntheticConfig(train=3, val=3, test=3, test_long=1, seed=12), tmp_path / "c", workers=0, progress=False)
+    assert (a / "train.npy").read_bytes() != (c / "train.npy").read_bytes()
+
+
+def test_plan_scales_to_num_sequences() -> None:
+    plan = plan_splits(SyntheticConfig(num_sequences=50).resolved())
+    assert plan.num_recordings == 50
+    full = plan_splits(SyntheticConfig().resolved())
+    assert {r[0]: r[4] for r in full.rows} == {"train": 300, "val": 40, "test": 100, "test_long": 100}
+
+
+def test_interrupted_writer_leaves_nothing(tmp_path: Path) -> None:
+    out = tmp_path / "half"
+    with pytest.raises(RuntimeError, match="boom"):
+        with DatasetWriter(out, frame_interval=1.0, cell_size=0.3, generator={"name": "x"}, grid_shape=(4, 4)) as w:
+            w.create_split("train", 2, 3)
+            w.write("train", 0, np.zeros((3, 7, 4, 4), np.uint8))
+            raise RuntimeError("boom")
+    assert not out.exists()
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_writer_refuses_incomplete_split(tmp_path: Path) -> None:
+    with pytest.raises(DataError, match="never written"):
+        with DatasetWriter(tmp_path / "d", frame_interval=1.0, cell_size=0.3, generator={}, grid_shape=(4, 4)) as w:
+            w.create_split("train", 2, 3)
+            w.write("train", 0, np.zeros((3, 7, 4, 4), np.uint8))
+    assert not (tmp_path / "d").exists()
+
+
+@pytest.mark.parametrize(
+    ("corrupt", "match"),
+    [
+        (lambda r: (r / "manifest.json").unlink(), "manifest.json: missing"),
+        (lambda r: (r / "manifest.json").write_text("{not json"), "not valid JSON"),
+        (lambda r: _edit_manifest(r, format_version=99), "format_version 99"),
+        (lambda r: _edit_manifest(r, channels=["occupancy", "bogus"]), "unknown names"),
+        (lambda r: (r / "val.npy").unlink(), "val.npy: missing"),
+        (lambda r: _edit_manifest(r, grid_shape=[64, 64]), "disagrees"),
+        (lambda r: (r / "train.npy").write_bytes((r / "train.npy").read_bytes()[:5000]), "truncated"),
+    ],
+)
+def test_validator_cases(tiny_dataset: Path, tmp_path: Path, corrupt, match: str) -> None:
+    root = _copy(tiny_dataset, tmp_path)
+    corrupt(root)
+    with pytest.raises(DataError, match=match):
+        validate_dataset(root)
+
+
+def test_validator_missing_split_in_manifest(tiny_dataset: Path, tmp_path: Path) -> None:
+    root = _copy(tiny_dataset, tmp_path)
+    raw = json.loads((root / "manifest.json").read_text())
+    del raw["splits"]["test_long"]
+    (root / "manifest.json").write_text(json.dumps(raw))
+    with pytest.raises(DataError, match="split 'test_long' is missing"):
+        validate_dataset(root, splits=["train", "test_long"])
+
+
+def _poke(root: Path, split: str, index: tuple, value: int) -> None:
+    arr = np.load(root / f"{split}.npy", mmap_mode="r+")
+    arr[index] = value
+    arr.flush()
+
+
+def test_validator_values_out_of_range(tiny_dataset: Path, tmp_path: Path) -> None:
+    root = _copy(tiny_dataset, tmp_path)
+    _poke(root, "val", (2, 3, 0, 5, 6), 255)
+    with pytest.raises(DataError, match=r"outside \[0, 1\] at sequence 2, frame 3, channel 'occupancy', cell \(5, 6\)"):
+        validate_dataset(root)
+
+
+def test_validator_semantic_not_one_hot(tiny_dataset: Path, tmp_path: Path) -> None:
+    root = _copy(tiny_dataset, tmp_path)
+    _poke(root, "train", (1, 0, 4, 7, 7), STORAGE_SCALE)  # a second class in one cell
+    with pytest.raises(DataError, match=r"not one-hot \(exactly one class per cell\) at sequence 1, frame 0, cell \(7, 7\)"):
+        validate_dataset(root)
+
+
+def test_validator_sequences_too_short(tiny_dataset: Path) -> None:
+    with pytest.raises(DataError, match="needs 25"):
+        validate_dataset(tiny_dataset, min_length={"test_long": 25})
+
+
+def test_datamodule_batches(tiny_dataset: Path) -> None:
+    dm = OGMDataModule(root=str(tiny_dataset), batch_size=4, target_channels=["occupancy", "vehicle"])
+    dm.setup("fit")
+    x, y = next(iter(dm.train_dataloader()))
+    assert x.shape == (4, 10, 1, 128, 128) and y.shape == (4, 10, 2, 128, 128)
+    assert x.dtype == torch.float32 and 0 <= x.min() and x.max() <= 1
+    torch.testing.assert_close(x[:, :, 0], y[:, :, 0])
+    dm.setup("test")
+    x, y = next(iter(dm.test_dataloader()))
+    assert x.shape[1] == 20
+
+
+def test_datamodule_workers_share_the_memmap(tiny_dataset: Path) -> None:
+    dm = OGMDataModule(root=str(tiny_dataset), batch_size=2, num_workers=2)
+    dm.setup("fit")
+    ds = dm.train_dataloader().dataset
+    _ = ds[0]
+    import pickle
+
+    state = pickle.dumps(ds)
+    assert len(state) < 10_000  # no array inside
+    batches = list(dm.val_dataloader())
+    assert sum(b[0].shape[0] for b in batches) == 4
+
+
+def test_datamodule_bad_options(tiny_dataset: Path, tmp_path: Path) -> None:
+    with pytest.raises(DataError, match="does not exist"):
+        OGMDataModule(root=str(tmp_path / "nope"))
+    with pytest.raises(ConfigError, match="unknown channel 'bogus'"):
+        OGMDataModule(root=str(tiny_dataset), target_channels=["bogus"])
+    dm = OGMDataModule(root=str(tiny_dataset), context=8, horizon=5)
+    with pytest.raises(DataError, match="context \\+ horizon needs 13"):
+        dm.setup("fit")
+    with pytest.raises(DataError, match="not an ogm_lightning data set"):
+        OGMDataModule(root=str(tmp_path)).setup("fit")
+
+
+def test_datamodule_generates_default_set_into_cache(tmp_path: Path) -> None:
+    syn = SyntheticConfig(train=2, val=1, test=1, test_long=1, seed=5)
+    dm = OGMDataModule(synthetic=syn, cache_dir=str(tmp_path), generation_workers=0)
+    dm.prepare_data()
+    assert (dm.dataset_dir / "manifest.json").is_file()
+    mtime = (dm.dataset_dir / "train.npy").stat().st_mtime_ns
+    dm2 = OGMDataModule(synthetic=syn, cache_dir=str(tmp_path), generation_workers=0)
+    dm2.prepare_data()  # reused, not regenerated
+    assert (dm2.dataset_dir / "train.npy").stat().st_mtime_ns == mtime
