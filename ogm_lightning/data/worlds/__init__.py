@@ -1,0 +1,61 @@
+"""Registry of synthetic worlds: generators of OGM sequences.
+
+Every world is a function with the signature of :class:`WorldFn`::
+
+    fn(rng, num_frames, *, frame_interval=1.0, grid_size=128, cell_size=1/3, **params)
+        -> uint8 array (num_frames, 7, grid_size, grid_size)
+
+in the channel order of :data:`ogm_lightning.channels.CHANNELS`, values ``round(v * 254)``;
+``params`` are the fields of the world's parameter dataclass. A new world adds its function to
+:data:`WORLDS` and its parameter dataclass to :data:`WORLD_PARAMS`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, Protocol
+
+import numpy as np
+
+from ogm_lightning.data.worlds.toy import ToyWorldParams, generate_toy_sequence
+from ogm_lightning.errors import unknown_name
+
+__all__ = ["WorldFn", "WORLDS", "WORLD_PARAMS", "build_world", "world_params"]
+
+
+class WorldFn(Protocol):
+    """A world generator (see the module docstring)."""
+
+    def __call__(
+        self,
+        rng: np.random.Generator,
+        num_frames: int,
+        *,
+        frame_interval: float = 1.0,
+        grid_size: int = 128,
+        cell_size: float = 1 / 3,
+        **params: Any,
+    ) -> np.ndarray: ...
+
+
+WORLDS: dict[str, WorldFn] = {"toy": generate_toy_sequence}
+"""World name -> generator."""
+
+WORLD_PARAMS: dict[str, type] = {"toy": ToyWorldParams}
+"""World name -> parameter dataclass (its defaults are the world's defaults)."""
+
+
+def build_world(name: str) -> WorldFn:
+    """The generator registered as ``name``; ConfigError listing the valid names otherwise."""
+    if name not in WORLDS:
+        raise unknown_name("world", name, list(WORLDS))
+    return WORLDS[name]
+
+
+def world_params(name: str) -> dict[str, Any]:
+    """Default parameters of world ``name`` as a JSON-ready dict (ranges as lists), e.g. for a
+    manifest; passing it back as ``**params`` reproduces the defaults."""
+    if name not in WORLD_PARAMS:
+        raise unknown_name("world", name, list(WORLD_PARAMS))
+    d = dataclasses.asdict(WORLD_PARAMS[name]())
+    return {k: list(v) if isinstance(v, tuple) else v for k, v in d.items()}
