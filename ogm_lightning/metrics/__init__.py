@@ -1,1 +1,60 @@
-"""metrics."""
+"""OGM metrics as torchmetrics: MSE, Image Similarity, Average Precision and Accuracy.
+
+* Single metrics (:mod:`.grid_metrics`): ``update(preds, target)`` with grids ``(..., H, W)`` in
+  [0, 1] (dimension 0 = sequences); ``compute()`` -> ``{"value", "mean", "std", "n"}``: the
+  pooled value and mean +- std over sequences.
+* :func:`build_metric_collection` (:mod:`.collection`): every channel x horizon x step from
+  ``(B, T, C, H, W)`` future frames, one ``Metric`` (DDP-exact sums).
+* :mod:`.functional`: the per-grid functions (exact vectorised L1 distance transform, IS, AP, ...).
+
+Category thresholds ``(low, high)``: free ``p < low``, unknown ``low <= p < high``, occupied
+``p >= high``; default the study's ``(1/3, 2/3)``, the public code's ``(0.20, 0.85)`` is
+:data:`PUBLIC_CODE_THRESHOLDS`.
+"""
+
+from ogm_lightning.metrics._checks import DEFAULT_THRESHOLDS, PUBLIC_CODE_THRESHOLDS
+from ogm_lightning.metrics.collection import (
+    HIGHER_IS_BETTER,
+    METRIC_NAMES,
+    OGMMetricCollection,
+    build_metric_collection,
+    flatten_result,
+)
+from ogm_lightning.metrics.functional import (
+    accuracy,
+    average_precision_exact,
+    categorize,
+    image_similarity,
+    l1_distance_transform,
+    mse,
+)
+from ogm_lightning.metrics.grid_metrics import (
+    MSE,
+    Accuracy,
+    AveragePrecision,
+    ImageSimilarity,
+    SequenceStatMetric,
+    mean_std,
+)
+
+__all__ = [
+    "DEFAULT_THRESHOLDS",
+    "HIGHER_IS_BETTER",
+    "METRIC_NAMES",
+    "MSE",
+    "PUBLIC_CODE_THRESHOLDS",
+    "Accuracy",
+    "AveragePrecision",
+    "ImageSimilarity",
+    "OGMMetricCollection",
+    "SequenceStatMetric",
+    "accuracy",
+    "average_precision_exact",
+    "build_metric_collection",
+    "categorize",
+    "flatten_result",
+    "image_similarity",
+    "l1_distance_transform",
+    "mean_std",
+    "mse",
+]

@@ -1,0 +1,125 @@
+"""Additive per-grid statistics behind every metric.
+
+Each metric is a pair ``grid_stats`` / ``reduce``: ``grid_stats(preds, target)`` turns grids
+``(..., H, W)`` into ``(..., K)`` float64 statistics that can be *summed* over any set of grids
+(a sequence, a horizon, a data set, ranks under DDP), and ``reduce`` turns a sum ``(..., K)`` into
+the metric value ``(...)``. One implementation therefore serves the single metrics, the pooled
+value, the per-sequence values and every horizon / time step of the collection, and the DDP
+reduction of the sums is exact (integer-valued float64 sums below 2**53 are exact).
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import Tensor
+
+from ogm_lightning.metrics import functional as F
+
+
+class StatKernel:
+    """Interface: ``size`` statistics per grid, summed, then reduced to a value."""
+
+    name: str = ""
+    size: int = 0
+    higher_is_better: bool = False
+
+    def grid_stats(self, preds: Tensor, target: Tensor) -> Tensor:
+        """``(..., H, W)`` x2 -> ``(..., size)`` float64 (inputs already checked)."""
+        raise NotImplementedError
+
+    def reduce(self, stats: Tensor) -> Tensor:
+        """``(..., size)`` summed statistics -> ``(...)`` float64 value (NaN = undefined)."""
+        raise NotImplementedError
+
+
+def _ratio(stats: Tensor) -> Tensor:
+    return stats[..., 0] / stats[..., 1]
+
+
+class MSEStats(StatKernel):
+    """``[sum of squared errors, number of cells]``."""
+
+    name = "mse"
+    size = 2
+    higher_is_better = False
+
+    def grid_stats(self, preds: Tensor, target: Tensor) -> Tensor:
+        sse = F.squared_error_sum(preds, target)
+        cells = torch.full_like(sse, float(preds.shape[-1] * preds.shape[-2]))
+        return torch.stack((sse, cells), dim=-1)
+
+    def reduce(self, stats: Tensor) -> Tensor:
+        return _ratio(stats)
+
+
+class AccuracyStats(StatKernel):
+    """``[cells with the right category, number of cells]``."""
+
+    name = "accuracy"
+    size = 2
+    higher_is_better = True
+
+    def __init__(self, thresholds: tuple[float, float]) -> None:
+        self.thresholds = thresholds
+
+    def grid_stats(self, preds: Tensor, target: Tensor) -> Tensor:
+        h, w = preds.shape[-2:]
+        share = F.accuracy(preds, target, thresholds=self.thresholds, validate_args=False)
+        return torch.stack((share * (h * w), torch.full_like(share, float(h * w))), dim=-1)
+
+    def reduce(self, stats: Tensor) -> Tensor:
+        return _ratio(stats)
+
+
+class ImageSimilarityStats(StatKernel):
+    """``[IS of the grid pair, 1]``: a set of grids reduces to the mean IS over its pairs."""
+
+    name = "is"
+    size = 2
+    higher_is_better = False
+
+    def __init__(self, thresholds: tuple[float, float], empty_source: F.EmptySource) -> None:
+        self.thresholds = thresholds
+        self.empty_source = empty_source
+
+    def grid_stats(self, preds: Tensor, target: Tensor) -> Tensor:
+        value = F.image_similarity(
+            preds,
+            target,
+            thresholds=self.thresholds,
+            empty_source=self.empty_source,
+            validate_args=False,
+        )
+        return torch.stack((value, torch.ones_like(value)), dim=-1)
+
+    def reduce(self, stats: Tensor) -> Tensor:
+        return _ratio(stats)
+
+
+class BinnedAPStats(StatKernel):
+    """Histograms of scores over ``linspace(0, 1, n_thresholds)`` for negatives and positives.
+
+    ``2 (n_thresholds + 1)`` statistics per grid; a cell is positive when
+    ``target >= positive_threshold``; the score is the predicted value.
+    """
+
+    name = "ap"
+    higher_is_better = True
+
+    def __init__(
+        self, n_thresholds: int, positive_threshold: float, no_positive: F.NoPositive
+    ) -> None:
+        self.n_thresholds = int(n_thresholds)
+        self.size = 2 * (self.n_thresholds + 1)
+        self.positive_threshold = positive_threshold
+        self.no_positive = no_positive
+
+    def grid_stats(self, preds: Tensor, target: Tensor) -> Tensor:
+        lead = preds.shape[:-2]
+        thresholds = F.bin_thresholds(self.n_thresholds, device=preds.device, dtype=preds.dtype)
+        scores = preds.reshape(-1, preds.shape[-2] * preds.shape[-1])
+        positive = (target >= self.positive_threshold).reshape(scores.shape)
+        return F.pr_histograms(scores, positive, thresholds).reshape(*lead, self.size)
+
+    def reduce(self, stats: Tensor) -> Tensor:
+        return F.average_precision_from_histograms(stats, no_positive=self.no_positive)

@@ -1,0 +1,85 @@
+"""Two CPU processes (gloo), each updating half of the data, compute what one process computes."""
+
+from __future__ import annotations
+
+import os
+import socket
+from pathlib import Path
+
+import pytest
+import torch
+import torch.distributed as dist
+import torch.multiprocessing as mp
+
+from ogm_lightning.metrics import (
+    MSE,
+    Accuracy,
+    AveragePrecision,
+    ImageSimilarity,
+    build_metric_collection,
+)
+
+CHANNELS = ["occupancy", "pedestrian"]
+
+
+def make_data(seed: int = 0):
+    g = torch.Generator().manual_seed(seed)
+    b, t, h, w = 5, 3, 10, 9
+    occ = torch.tensor([0.0, 0.5, 1.0])[torch.randint(0, 3, (b, t, 1, h, w), generator=g)]
+    ped = (torch.rand(b, t, 1, h, w, generator=g) < 0.1).float()
+    ped[2] = 0.0  # one sequence without pedestrians: AP skips it on whichever rank holds it
+    target = torch.cat((occ, ped), dim=2)
+    preds = (0.5 * target + 0.5 * torch.rand(b, t, 2, h, w, generator=g)).clamp(0, 1)
+    return preds, target
+
+
+def build_all():
+    return {
+        "mse": MSE(),
+        "accuracy": Accuracy(),
+        "is": ImageSimilarity(),
+        "ap_binned": AveragePrecision(50),
+        "ap_exact": AveragePrecision(None),
+        "collection": build_metric_collection(CHANNELS, horizons=(1, 3)),
+    }
+
+
+def run(metrics, preds, target):
+    for name, metric in metrics.items():
+        if name == "collection":
+            metric.update(preds, target)
+        else:
+            metric.update(preds[:, :, 0], target[:, :, 0])
+    return {name: metric.compute() for name, metric in metrics.items()}
+
+
+def _worker(rank: int, world: int, port: int, out: str) -> None:
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    torch.set_num_threads(1)
+    dist.init_process_group(
+        "gloo", init_method=f"tcp://127.0.0.1:{port}", rank=rank, world_size=world
+    )
+    try:
+        preds, target = make_data()
+        # Uneven halves (3 + 2 sequences) also exercise the padding of the exact-AP list state.
+        part = slice(0, 3) if rank == 0 else slice(3, None)
+        result = run(build_all(), preds[part], target[part])
+        if rank == 0:
+            torch.save(result, out)
+    finally:
+        dist.destroy_process_group()
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.mark.skipif(not dist.is_available(), reason="torch.distributed not available")
+def test_two_processes_equal_one(tmp_path: Path) -> None:
+    out = tmp_path / "rank0.pt"
+    mp.spawn(_worker, args=(2, _free_port(), str(out)), nprocs=2, join=True)
+    ddp = torch.load(out, weights_only=False)
+    single = run(build_all(), *make_data())
+    torch.testing.assert_close(ddp, single, rtol=1e-9, atol=1e-12)
