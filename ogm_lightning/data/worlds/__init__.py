@@ -17,6 +17,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from ogm_lightning.data.worlds.evidential import EvidentialWorldParams, generate_evidential_sequence
 from ogm_lightning.data.worlds.toy import ToyWorldParams, generate_toy_sequence
 from ogm_lightning.errors import unknown_name
 
@@ -38,10 +39,10 @@ class WorldFn(Protocol):
     ) -> np.ndarray: ...
 
 
-WORLDS: dict[str, WorldFn] = {"toy": generate_toy_sequence}
+WORLDS: dict[str, WorldFn] = {"toy": generate_toy_sequence, "evidential": generate_evidential_sequence}
 """World name -> generator."""
 
-WORLD_PARAMS: dict[str, type] = {"toy": ToyWorldParams}
+WORLD_PARAMS: dict[str, type] = {"toy": ToyWorldParams, "evidential": EvidentialWorldParams}
 """World name -> parameter dataclass (its defaults are the world's defaults)."""
 
 

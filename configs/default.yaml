@@ -1,0 +1,49 @@
+# CPU-sized default: a small PredRNN++ on the built-in synthetic world, a few minutes on 2 cores.
+# Loaded automatically by `python -m ogm_lightning fit|validate|test|predict`; any --config or
+# --key value given on the command line overrides it. GPU preset: configs/experiment/study_gpu.yaml.
+seed_everything: 0
+trainer:
+  accelerator: auto
+  devices: 1
+  max_epochs: 6
+  log_every_n_steps: 10
+  gradient_clip_val: 1.0
+  logger:
+    class_path: lightning.pytorch.loggers.WandbLogger
+    init_args:
+      project: ogm_lightning
+      offline: true
+      group: default
+model:
+  backbone:
+    name: predrnnpp
+    num_hidden: [16, 16]
+    filter_size: 3
+    patch_size: 4
+  heads:
+    - name: occupancy
+      channels: [occupancy]
+      activation: identity
+      loss: l1
+  sampling:
+    mode: linear
+    start: 1.0
+    end: 0.0
+    decay_steps: 150
+  lr: 0.001
+  lr_decay: 0.977
+  loss_frames: all
+data:
+  context: 5
+  horizon: 5
+  test_horizon: 15
+  batch_size: 8
+  num_workers: 0
+  input_channels: [occupancy]
+  synthetic:
+    world: toy
+    train: 300
+    val: 40
+    test: 100
+    test_long: 100
+    seed: 0

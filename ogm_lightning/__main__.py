@@ -1,0 +1,44 @@
+"""Entry point: ``python -m ogm_lightning <subcommand>``.
+
+Lightning subcommands (LightningCLI): ``fit``, ``validate``, ``test``, ``predict``.
+Project subcommands: ``prepare`` (write a data set), ``data check|stats`` (validate / class table),
+``report`` (join the test tables of several runs).
+
+Errors a user can cause (:class:`~ogm_lightning.errors.OGMError`) are printed as one message,
+without a traceback, and exit with status 2.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+
+PROJECT_COMMANDS = ("prepare", "data", "report")
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the CLI; returns the exit status."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    # W&B must know it is offline before it is imported anywhere.
+    os.environ.setdefault("WANDB_MODE", "offline")
+    from ogm_lightning.errors import OGMError
+
+    try:
+        if argv and argv[0] in PROJECT_COMMANDS:
+            from ogm_lightning.commands import run_project_command
+
+            return run_project_command(argv)
+        from ogm_lightning.cli import run_cli
+
+        run_cli(argv)
+        return 0
+    except OGMError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

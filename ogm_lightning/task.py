@@ -1,0 +1,356 @@
+"""OGMTask: the LightningModule that rolls out a predictor, trains its heads and evaluates it."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import lightning as L
+import torch
+from torch import Tensor, nn
+
+from ogm_lightning.channels import OCCUPANCY, SEMANTIC_CLASSES, channel_indices
+from ogm_lightning.errors import ConfigError, DataError
+from ogm_lightning.heads import HeadConfig, check_heads, default_heads, head_channels
+from ogm_lightning.losses import build_loss, class_balanced_weights
+from ogm_lightning.metrics import MSE, build_metric_collection
+from ogm_lightning.models import Persistence, ScheduledSampling, model_class
+
+LOSS_FRAMES = ("all", "future")
+
+
+@dataclass
+class BackboneConfig:
+    """Which predictor to build and its architecture.
+
+    Args:
+        name: ``predrnnpp`` or ``persistence``.
+        num_hidden: widths of the Causal LSTM layers, bottom to top.
+        filter_size: odd kernel size of the recurrent convolutions.
+        patch_size: frames are folded into patches of this side before the first layer.
+        layer_norm: normalise the cells' convolutions.
+    """
+
+    name: str = "predrnnpp"
+    num_hidden: list[int] = field(default_factory=lambda: [32, 32])
+    filter_size: int = 5
+    patch_size: int = 4
+    layer_norm: bool = False
+
+
+def build_network(
+    backbone: BackboneConfig, input_channels: Sequence[str], heads: Sequence[HeadConfig]
+) -> nn.Module:
+    """Instantiate the predictor for these input channels and heads."""
+    cls = model_class(backbone.name)
+    targets = head_channels(heads)
+    if cls is Persistence:
+        return Persistence(len(input_channels), len(targets))
+    missing = [c for c in input_channels if c not in targets]
+    if missing:
+        raise ConfigError(
+            f"input channels {missing} are not predicted by any head; the model feeds its own "
+            f"predictions back as inputs after the context, so every input channel needs a head"
+        )
+    return cls(
+        in_channels=len(input_channels),
+        out_channels=len(targets),
+        num_hidden=backbone.num_hidden,
+        filter_size=backbone.filter_size,
+        patch_size=backbone.patch_size,
+        layer_norm=backbone.layer_norm,
+        heads=[h.spec() for h in heads],
+        feedback=[targets.index(c) for c in input_channels],
+    )
+
+
+def _loss_from_config(spec: Any):
+    """``"l1"`` | ``{name: ssim, window_size: 9}`` | ``{ssim: {...}, l1: {...}}`` → loss module."""
+    if isinstance(spec, str):
+        return build_loss(spec)
+    if isinstance(spec, dict):
+        if "name" in spec:
+            opts = {k: v for k, v in spec.items() if k != "name"}
+            return build_loss(spec["name"], **opts)
+        return build_loss(dict(spec))
+    raise ConfigError(f"a head's loss must be a name or a mapping, got {spec!r}")
+
+
+class OGMTask(L.LightningModule):
+    """Train and evaluate an OGM predictor.
+
+    Batches are ``(input, target)`` from :class:`~ogm_lightning.data.OGMDataModule`:
+    ``input (B, T, C_in, H, W)``, ``target (B, T, C_target, H, W)``, float in [0, 1], where the
+    target channels are the heads' channels in order. The model predicts frames ``1 … T − 1``.
+
+    Args:
+        backbone: the predictor (see :class:`BackboneConfig`).
+        heads: output heads with their channels, activations and losses.
+        input_channels: channels the model reads (linked from the data module).
+        context: observed frames (linked from the data module).
+        horizon: future frames predicted during training/validation (linked).
+        loss_frames: ``all`` scores every output frame 1 … T − 1 as the study does; ``future``
+            scores only the predicted future.
+        sampling: scheduled-sampling schedule for training.
+        lr: Adam learning rate. lr_decay: exponential decay factor per epoch (0.977 in the study).
+        weight_decay: Adam weight decay.
+        test_horizons: horizons the test table averages over (the study: 5 and 15).
+        test_baseline: also evaluate the Persistence baseline on the test batches and put it in the
+            table next to the model.
+        ap_thresholds: bins of the Average Precision metric (``None``: exact).
+    """
+
+    def __init__(
+        self,
+        backbone: BackboneConfig | None = None,
+        heads: list[HeadConfig] | None = None,
+        input_channels: list[str] | None = None,
+        context: int = 5,
+        horizon: int = 5,
+        loss_frames: str = "all",
+        sampling: ScheduledSampling | None = None,
+        lr: float = 1e-3,
+        lr_decay: float = 0.977,
+        weight_decay: float = 0.0,
+        test_horizons: list[int] | None = None,
+        test_baseline: bool = True,
+        ap_thresholds: int | None = 100,
+    ) -> None:
+        super().__init__()
+        self.backbone_cfg = backbone or BackboneConfig()
+        self.head_cfgs = list(heads) if heads is not None else default_heads()
+        check_heads(self.head_cfgs)
+        self.input_channels = list(input_channels or ["occupancy"])
+        channel_indices(self.input_channels)
+        if loss_frames not in LOSS_FRAMES:
+            raise ConfigError(f"model.loss_frames must be one of {LOSS_FRAMES}, got {loss_frames!r}")
+        if context < 1 or horizon < 1:
+            raise ConfigError("model.context and model.horizon must be >= 1")
+        if lr <= 0 or not 0 < lr_decay <= 1:
+            raise ConfigError("model.lr must be > 0 and model.lr_decay in (0, 1]")
+        self.context, self.horizon, self.loss_frames = context, horizon, loss_frames
+        self.sampling = sampling or ScheduledSampling()
+        self.lr, self.lr_decay, self.weight_decay = lr, lr_decay, weight_decay
+        self.test_horizons = sorted(test_horizons or [5, 15])
+        self.test_baseline = test_baseline
+        self.ap_thresholds = ap_thresholds
+        self.target_channels = head_channels(self.head_cfgs)
+        self.save_hyperparameters()
+
+        self.net = build_network(self.backbone_cfg, self.input_channels, self.head_cfgs)
+        self.losses = nn.ModuleList(_loss_from_config(h.loss) for h in self.head_cfgs)
+        bounds, start = [], 0
+        for h in self.head_cfgs:
+            bounds.append((start, start + len(h.channels)))
+            start += len(h.channels)
+        self.head_slices = [slice(a, b) for a, b in bounds]
+        # Filled from the data set's class counts in setup() when class balance is asked for.
+        self._balance: list[dict[str, Tensor] | None] = [None] * len(self.head_cfgs)
+        self.val_mse = nn.ModuleList(MSE() for _ in range(horizon))
+        self.test_metrics: nn.Module | None = None
+        self.baseline_metrics: nn.Module | None = None
+        self.run_dir: Path | None = None
+        # After ``test``: {run name: collection result} and the table built from it.
+        self.test_results: dict[str, Any] = {}
+        self.test_report: Any = None
+
+    # ------------------------------------------------------------------ setup
+    @property
+    def observes_targets(self) -> bool:
+        return bool(getattr(self.net, "observes_targets", False))
+
+    def setup(self, stage: str) -> None:
+        dm = getattr(self.trainer, "datamodule", None) if self._trainer is not None else None
+        manifest = getattr(dm, "manifest", None)
+        if dm is not None:
+            if list(getattr(dm, "target_channels", self.target_channels)) != self.target_channels:
+                raise ConfigError(
+                    f"data.target_channels {dm.target_channels} differ from the heads' channels "
+                    f"{self.target_channels}; leave data.target_channels unset (the CLI links it)"
+                )
+        if any(h.class_balance is not None for h in self.head_cfgs):
+            if manifest is None:
+                raise ConfigError("class_balance needs the data set's class counts (use OGMDataModule)")
+            self._setup_balance(manifest)
+
+    def _setup_balance(self, manifest: Any) -> None:
+        counts = (manifest.class_counts or {}).get("train")
+        for i, h in enumerate(self.head_cfgs):
+            if h.class_balance is None:
+                continue
+            where = f"model.heads[{i}] ({h.name}): class_balance"
+            if not counts:
+                raise DataError(f"{manifest.path}: {where} needs class_counts.train, which the manifest lacks")
+            sem = [c for c in h.channels if c in SEMANTIC_CLASSES]
+            entry: dict[str, Tensor] = {}
+            missing = [c for c in sem if c not in counts]
+            if OCCUPANCY in h.channels and not {"occupied", "free_space"} <= set(counts):
+                missing += ["occupied", "free_space"]
+            if missing:
+                raise DataError(f"{manifest.path}: {where} needs class_counts.train for {missing}")
+            if sem:
+                w = class_balanced_weights([counts[c]["cells"] for c in sem], h.class_balance)
+                per_channel = torch.ones(len(h.channels))
+                for c, wc in zip(sem, w):
+                    per_channel[h.channels.index(c)] = wc
+                entry["channel"] = per_channel
+            if OCCUPANCY in h.channels:
+                w = class_balanced_weights(
+                    [counts["occupied"]["cells"], counts["free_space"]["cells"]], h.class_balance
+                )
+                entry["occupied"], entry["free"] = w[0].reshape(()), w[1].reshape(())
+                entry["occupancy_index"] = torch.tensor(h.channels.index(OCCUPANCY))
+            self._balance[i] = entry
+
+    # ------------------------------------------------------------------ rollout and loss
+    def forward(self, inputs: Tensor, *, targets: Tensor | None = None, sampling_mask: Tensor | None = None):
+        """Roll out: ``inputs (B, T, C_in, H, W)`` → ``(preds, logits)`` each ``(B, T − 1, C_target, H, W)``.
+
+        Persistence reads ``targets`` (the observed frames of the predicted channels) instead.
+        """
+        if self.observes_targets:
+            if targets is None:
+                raise ConfigError("the persistence baseline needs the target frames")
+            return self.net(targets, self.context, return_logits=True)
+        return self.net(inputs, self.context, sampling_mask=sampling_mask, return_logits=True)
+
+    def _cell_weight(self, i: int, target: Tensor) -> Tensor | None:
+        entry = self._balance[i]
+        if entry is None:
+            return None
+        weight = torch.ones_like(target)
+        if "channel" in entry:
+            weight = weight * entry["channel"].to(target).view(1, 1, -1, 1, 1)
+        if "occupied" in entry:
+            k = int(entry["occupancy_index"])
+            occ = target[:, :, k]
+            w = torch.ones_like(occ)
+            w = torch.where(occ >= 2 / 3, entry["occupied"].to(occ), w)
+            w = torch.where(occ < 1 / 3, entry["free"].to(occ), w)
+            weight[:, :, k] = weight[:, :, k] * w
+        return weight
+
+    def compute_loss(self, preds: Tensor, logits: Tensor, target: Tensor) -> tuple[Tensor, dict[str, Tensor]]:
+        """Weighted sum of the heads' losses on the scored frames; returns ``(total, per-head)``."""
+        first = 0 if self.loss_frames == "all" else self.context - 1
+        total = preds.new_zeros(())
+        parts: dict[str, Tensor] = {}
+        for i, (h, sl, loss_fn) in enumerate(zip(self.head_cfgs, self.head_slices, self.losses)):
+            p, z, t = preds[:, first:, sl], logits[:, first:, sl], target[:, first:, sl]
+            kwargs: dict[str, Any] = {}
+            w = self._cell_weight(i, t)
+            if w is not None:
+                kwargs["weight"] = w
+            if h.activation == "sigmoid" and getattr(loss_fn, "accepts_logits", False):
+                kwargs["logits"] = z
+            value = loss_fn(p, t, **kwargs)
+            parts[h.name] = value
+            total = total + h.weight * value
+        return total, parts
+
+    def training_step(self, batch: tuple[Tensor, Tensor], batch_idx: int) -> Tensor:
+        inputs, target = batch
+        mask = None
+        if not self.observes_targets:
+            mask = self.sampling.mask(
+                inputs.shape[0], inputs.shape[1], self.context, self.global_step, device=inputs.device
+            )
+        preds, logits = self(inputs, targets=target, sampling_mask=mask)
+        loss, parts = self.compute_loss(preds, logits, target[:, 1:])
+        bs = inputs.shape[0]
+        self.log("train/loss", loss, prog_bar=True, batch_size=bs)
+        if len(parts) > 1:
+            for name, v in parts.items():
+                self.log(f"train/loss_{name}", v, batch_size=bs)
+        self.log("train/teacher_prob", self.sampling.future_prob(self.global_step), batch_size=bs)
+        if self._trainer is not None and self.trainer.optimizers:
+            self.log("train/lr", self.trainer.optimizers[0].param_groups[0]["lr"], batch_size=bs)
+        return loss
+
+    def validation_step(self, batch: tuple[Tensor, Tensor], batch_idx: int) -> None:
+        inputs, target = batch
+        preds, logits = self(inputs, targets=target)
+        loss, parts = self.compute_loss(preds, logits, target[:, 1:])
+        bs = inputs.shape[0]
+        self.log("val/loss", loss, prog_bar=True, batch_size=bs, sync_dist=True)
+        for name, v in parts.items():
+            if len(parts) > 1:
+                self.log(f"val/loss_{name}", v, batch_size=bs, sync_dist=True)
+        k = self.target_channels.index(OCCUPANCY) if OCCUPANCY in self.target_channels else 0
+        fut_p = preds[:, self.context - 1 :, k].clamp(0, 1)
+        fut_t = target[:, self.context :, k]
+        for step, metric in enumerate(self.val_mse[: fut_p.shape[1]]):
+            metric.update(fut_p[:, step], fut_t[:, step])
+
+    def on_validation_epoch_end(self) -> None:
+        # Pooled MSE per future step (one value per step, exact under DDP), then their mean.
+        values = []
+        for step, metric in enumerate(self.val_mse):
+            if metric.update_called:
+                v = metric.compute()["value"].float()
+                self.log(f"val/mse_t{step + 1}", v)
+                values.append(v)
+            metric.reset()
+        if values:
+            self.log("val/mse", torch.stack(values).mean(), prog_bar=True)
+
+    # ------------------------------------------------------------------ test: the study's table
+    def on_test_start(self) -> None:
+        self.test_metrics = build_metric_collection(
+            self.target_channels, horizons=self.test_horizons, ap_thresholds=self.ap_thresholds
+        ).to(self.device)
+        if self.test_baseline and not self.observes_targets:
+            self.baseline_metrics = build_metric_collection(
+                self.target_channels, horizons=self.test_horizons, ap_thresholds=self.ap_thresholds
+            ).to(self.device)
+
+    def test_step(self, batch: tuple[Tensor, Tensor], batch_idx: int) -> None:
+        inputs, target = batch
+        future = target.shape[1] - self.context
+        if future < max(self.test_horizons):
+            raise DataError(
+                f"test sequences give {future} future frames but model.test_horizons asks for "
+                f"{max(self.test_horizons)}; set data.test_horizon >= {max(self.test_horizons)}"
+            )
+        preds, _ = self(inputs, targets=target)
+        fut_t = target[:, self.context :]
+        assert self.test_metrics is not None
+        self.test_metrics.update(preds[:, self.context - 1 :].clamp(0, 1), fut_t)
+        if self.baseline_metrics is not None:
+            last = target[:, self.context - 1 : self.context].expand_as(fut_t)
+            self.baseline_metrics.update(last, fut_t)
+
+    def on_test_epoch_end(self) -> None:
+        from ogm_lightning.report import MetricTable
+
+        assert self.test_metrics is not None
+        name = "persistence" if self.observes_targets else self.backbone_cfg.name
+        rows = {name: self.test_metrics.compute()}
+        if self.baseline_metrics is not None:
+            rows["persistence"] = self.baseline_metrics.compute()
+        table = MetricTable.from_results(rows)
+        self.test_results = rows
+        self.test_report = table
+        headline = table.headline()
+        for key, value in headline.items():
+            self.log(f"test/{key}", value, sync_dist=False)
+
+    # ------------------------------------------------------------------ predict
+    def predict_step(self, batch: tuple[Tensor, Tensor], batch_idx: int) -> dict[str, Tensor]:
+        inputs, target = batch
+        preds, _ = self(inputs, targets=target)
+        return {"preds": preds[:, self.context - 1 :].clamp(0, 1), "target": target[:, self.context :]}
+
+    # ------------------------------------------------------------------ optimiser
+    def configure_optimizers(self):
+        params = [p for p in self.parameters() if p.requires_grad]
+        if not params:
+            return None
+        opt = torch.optim.Adam(params, lr=self.lr, weight_decay=self.weight_decay)
+        if math.isclose(self.lr_decay, 1.0):
+            return opt
+        sched = torch.optim.lr_scheduler.ExponentialLR(opt, gamma=self.lr_decay)
+        return {"optimizer": opt, "lr_scheduler": {"scheduler": sched, "interval": "epoch"}}
