@@ -41,7 +41,7 @@ data:
   num_workers: 0
   input_channels: [occupancy]
   synthetic:
-    world: toy
+    world: evidential
     train: 300
     val: 40
     test: 100

@@ -25,7 +25,9 @@ def _heads_to_channels(heads: Any) -> list[str]:
     heads = heads if heads is not None else default_heads()
     out: list[str] = []
     for h in heads:
-        chans = h["channels"] if isinstance(h, dict) else getattr(h, "channels", None)
+        # jsonargparse hands dataclass values over as Namespace(class_path=…, init_args=…)
+        h = getattr(h, "init_args", None) or h
+        chans = h.get("channels") if hasattr(h, "get") else getattr(h, "channels", None)
         out.extend(list(chans or []))
     return out
 

@@ -16,7 +16,7 @@ def _parser() -> argparse.ArgumentParser:
     src = prep.add_subparsers(dest="source", required=True)
     syn = src.add_parser("synthetic", help="simulate a traffic world")
     syn.add_argument("--out", required=True, help="data set directory to create")
-    syn.add_argument("--world", default="toy", help="world simulation (toy, evidential)")
+    syn.add_argument("--world", default="evidential", help="world simulation: evidential (LiDAR + Dempster-Shafer, default) or toy (the study's synthetic set)")
     syn.add_argument("--num-sequences", type=int, default=None, help="recordings to simulate (default: what the split sizes need)")
     syn.add_argument("--seed", type=int, default=0)
     syn.add_argument("--train", type=int, default=300, help="train windows")

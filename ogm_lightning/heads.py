@@ -7,6 +7,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 from ogm_lightning.channels import CHANNELS, SEMANTIC_CLASSES
@@ -82,3 +83,21 @@ def check_heads(heads: Sequence[HeadConfig]) -> None:
 def head_channels(heads: Sequence[HeadConfig]) -> list[str]:
     """All predicted channels in head order (the data module's ``target_channels``)."""
     return [c for h in heads for c in h.channels]
+
+
+def load_loss_file(path: str) -> Any:
+    """Read a loss spec from YAML (``configs/loss/*.yaml``), relative to the working directory or,
+    failing that, to the repository the package was installed from."""
+    import yaml
+
+    candidates = [Path(path), Path(__file__).resolve().parent.parent / path]
+    for c in candidates:
+        if c.is_file():
+            try:
+                spec = yaml.safe_load(c.read_text())
+            except yaml.YAMLError as e:
+                raise ConfigError(f"{c}: not valid YAML ({e})") from None
+            if not isinstance(spec, (str, dict)):
+                raise ConfigError(f"{c}: a loss file must hold a name or a mapping, got {type(spec).__name__}")
+            return spec
+    raise ConfigError(f"loss file {path!r} not found (looked in {', '.join(str(c) for c in candidates)})")

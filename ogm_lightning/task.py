@@ -14,7 +14,13 @@ from torch import Tensor, nn
 
 from ogm_lightning.channels import OCCUPANCY, SEMANTIC_CLASSES, channel_indices
 from ogm_lightning.errors import ConfigError, DataError
-from ogm_lightning.heads import HeadConfig, check_heads, default_heads, head_channels
+from ogm_lightning.heads import (
+    HeadConfig,
+    check_heads,
+    default_heads,
+    head_channels,
+    load_loss_file,
+)
 from ogm_lightning.losses import build_loss, class_balanced_weights
 from ogm_lightning.metrics import MSE, build_metric_collection
 from ogm_lightning.models import Persistence, ScheduledSampling, model_class
@@ -68,7 +74,10 @@ def build_network(
 
 
 def _loss_from_config(spec: Any):
-    """``"l1"`` | ``{name: ssim, window_size: 9}`` | ``{ssim: {...}, l1: {...}}`` → loss module."""
+    """``"l1"`` | ``{name: ssim, window_size: 9}`` | ``{ssim: {...}, l1: {...}}`` | a path to a YAML
+    file holding one of these (e.g. ``configs/loss/ssim.yaml``) → loss module."""
+    if isinstance(spec, str) and spec.endswith((".yaml", ".yml")):
+        spec = load_loss_file(spec)
     if isinstance(spec, str):
         return build_loss(spec)
     if isinstance(spec, dict):

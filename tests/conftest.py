@@ -27,3 +27,14 @@ def tiny_dataset(tmp_path_factory: pytest.TempPathFactory):
     cfg = SyntheticConfig(world="toy", train=6, val=4, test=4, test_long=4, grid_size=128, seed=3)
     generate_dataset(cfg, out, workers=0, progress=False)
     return out
+
+
+@pytest.fixture(scope="session")
+def tiny_evidential(tmp_path_factory: pytest.TempPathFactory):
+    """A small evidential-world data set (all seven channels, semantic classes present)."""
+    from ogm_lightning.data.generate import SyntheticConfig, generate_dataset
+
+    out = tmp_path_factory.mktemp("data") / "tiny_evidential"
+    cfg = SyntheticConfig(world="evidential", train=8, val=4, test=4, test_long=4, seed=1)
+    generate_dataset(cfg, out, workers=0, progress=False)
+    return out

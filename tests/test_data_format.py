@@ -61,12 +61,12 @@ def test_class_counts_equal_a_recount(tiny_dataset: Path) -> None:
 
 
 def test_generation_is_deterministic_and_independent_of_workers(tmp_path: Path) -> None:
-    cfg = SyntheticConfig(train=3, val=3, test=3, test_long=1, seed=11)
+    cfg = SyntheticConfig(world="toy", train=3, val=3, test=3, test_long=1, seed=11)
     a = generate_dataset(cfg, tmp_path / "a", workers=0, progress=False)
     b = generate_dataset(cfg, tmp_path / "b", workers=2, progress=False)
     for split in ("train", "val", "test", "test_long"):
         assert (a / f"{split}.npy").read_bytes() == (b / f"{split}.npy").read_bytes()
-    c = generate_dataset(SyntheticConfig(train=3, val=3, test=3, test_long=1, seed=12), tmp_path / "c", workers=0, progress=False)
+    c = generate_dataset(SyntheticConfig(world="toy", train=3, val=3, test=3, test_long=1, seed=12), tmp_path / "c", workers=0, progress=False)
     assert (a / "train.npy").read_bytes() != (c / "train.npy").read_bytes()
 
 
@@ -187,7 +187,7 @@ def test_datamodule_bad_options(tiny_dataset: Path, tmp_path: Path) -> None:
 
 
 def test_datamodule_generates_default_set_into_cache(tmp_path: Path) -> None:
-    syn = SyntheticConfig(train=2, val=1, test=1, test_long=1, seed=5)
+    syn = SyntheticConfig(world="toy", train=2, val=1, test=1, test_long=1, seed=5)
     dm = OGMDataModule(synthetic=syn, cache_dir=str(tmp_path), generation_workers=0)
     dm.prepare_data()
     assert (dm.dataset_dir / "manifest.json").is_file()

@@ -50,7 +50,7 @@ class SyntheticConfig:
         world_params: extra keyword arguments for the world.
     """
 
-    world: str = "toy"
+    world: str = "evidential"
     train: int = 300
     val: int = 40
     test: int = 100
