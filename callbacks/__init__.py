@@ -1,1 +1,32 @@
-"""Lightning callbacks for ogm_lightning."""
+"""Lightning callbacks of ogm_lightning: see the predictions, not only the numbers.
+
+Each is configured in YAML by ``class_path`` (see ``configs/trainer/callbacks.yaml``):
+
+* :class:`PredictionGrid`: inputs, ground truth and prediction every third future frame.
+* :class:`SemanticMaps`: the same layout for the semantic channels as one RGB map.
+* :class:`RolloutVideo`: GIF of ground truth beside prediction over the long-test rollout.
+* :class:`HorizonCurves`: every metric against the prediction step, plot + CSV.
+* :class:`ClassStatistics`: the data set's class table, once.
+* :class:`OGMSaveConfigCallback` / :func:`push_config`: the resolved CLI config into ``wandb.config``.
+
+Files go to ``<run_dir>/media/…`` and ``<run_dir>/tables/…`` whatever the logger; W&B and
+TensorBoard loggers also receive them. Rendering lives in :mod:`ogm_lightning.viz`.
+"""
+
+from callbacks.class_statistics import ClassStatistics
+from callbacks.horizon_curves import HorizonCurves
+from callbacks.prediction_grid import PredictionGrid
+from callbacks.rollout_video import RolloutVideo
+from callbacks.semantic_maps import SemanticMaps
+from callbacks.wandb_config import OGMSaveConfigCallback, push_config, resolved_config
+
+__all__ = [
+    "ClassStatistics",
+    "HorizonCurves",
+    "OGMSaveConfigCallback",
+    "PredictionGrid",
+    "RolloutVideo",
+    "SemanticMaps",
+    "push_config",
+    "resolved_config",
+]

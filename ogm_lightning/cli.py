@@ -10,6 +10,7 @@ from typing import Any
 from lightning.pytorch.callbacks import ModelCheckpoint
 from lightning.pytorch.cli import LightningArgumentParser, LightningCLI
 
+from callbacks.wandb_config import OGMSaveConfigCallback
 from ogm_lightning.data.datamodule import OGMDataModule
 from ogm_lightning.task import OGMTask
 
@@ -26,8 +27,12 @@ def _heads_to_channels(heads: Any) -> list[str]:
     out: list[str] = []
     for h in heads:
         # jsonargparse hands dataclass values over as Namespace(class_path=…, init_args=…)
-        h = getattr(h, "init_args", None) or h
-        chans = h.get("channels") if hasattr(h, "get") else getattr(h, "channels", None)
+        if isinstance(h, dict):
+            h = h.get("init_args") or h
+            chans = h.get("channels")
+        else:
+            h = getattr(h, "init_args", None) or h
+            chans = getattr(h, "channels", None)
         out.extend(list(chans or []))
     return out
 
@@ -142,6 +147,7 @@ def run_cli(args: list[str] | None = None) -> OGMCLI:
         subclass_mode_model=False,
         subclass_mode_data=False,
         parser_kwargs={sub: {"default_config_files": default_files} for sub in SUBCOMMANDS},
+        save_config_callback=OGMSaveConfigCallback,
         save_config_kwargs={"overwrite": True},
         args=args,
         auto_configure_optimizers=False,

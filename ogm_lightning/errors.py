@@ -23,6 +23,6 @@ class ShapeError(OGMError, ValueError):
     """Tensors passed to a model, loss or metric have incompatible shapes or invalid values."""
 
 
-def unknown_name(kind: str, name: object, valid: "list[str] | tuple[str, ...]") -> ConfigError:
+def unknown_name(kind: str, name: object, valid: list[str] | tuple[str, ...]) -> ConfigError:
     """Build the standard error for an unknown registry name, listing the valid ones."""
     return ConfigError(f"unknown {kind} {name!r}; valid names: {', '.join(sorted(valid))}")

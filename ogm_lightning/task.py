@@ -21,7 +21,18 @@ from ogm_lightning.heads import (
     head_channels,
     load_loss_file,
 )
-from ogm_lightning.losses import build_loss, class_balanced_weights
+from ogm_lightning.losses import (
+    BCELoss,
+    GridLoss,
+    L1L2Loss,
+    L1Loss,
+    L2Loss,
+    SmoothL1Loss,
+    WeightedSumLoss,
+    binary_cell_weights,
+    build_loss,
+    class_balanced_weights,
+)
 from ogm_lightning.metrics import MSE, build_metric_collection
 from ogm_lightning.models import Persistence, ScheduledSampling, model_class
 
@@ -71,6 +82,40 @@ def build_network(
         heads=[h.spec() for h in heads],
         feedback=[targets.index(c) for c in input_channels],
     )
+
+
+_PIXEL_LOSSES = (L1Loss, L2Loss, L1L2Loss, SmoothL1Loss, BCELoss)
+
+
+def _modules_of(loss_fn: nn.Module) -> list[nn.Module]:
+    if isinstance(loss_fn, WeightedSumLoss):
+        return [m for m in loss_fn.modules() if m is not loss_fn and isinstance(m, GridLoss)]
+    return [loss_fn]
+
+
+def _pair_loss_with_head(i: int, head: HeadConfig, loss_fn: nn.Module) -> None:
+    """Config-time checks of a head's loss against its activation and weighting.
+
+    BCE under a sigmoid head is computed on the logits (numerically safe); BCE on logits under a
+    head that emits no logits, and class balance of the occupancy channel (a per-cell weight) with
+    an inter-pixel loss, are errors.
+    """
+    where = f"model.heads[{i}] ({head.name})"
+    if isinstance(loss_fn, BCELoss):
+        if head.activation == "sigmoid":
+            loss_fn.logits = True
+        elif loss_fn.logits:
+            raise ConfigError(f"{where}: bce with logits: true needs activation: sigmoid, got {head.activation!r}")
+    elif any(isinstance(m, BCELoss) and m.logits for m in _modules_of(loss_fn)):
+        # the other terms of a weighted sum read probabilities, so the whole sum does
+        raise ConfigError(f"{where}: bce inside a weighted sum takes probabilities; drop logits: true")
+    if head.class_balance is not None and OCCUPANCY in head.channels:
+        bad = [type(m).__name__ for m in _modules_of(loss_fn) if not isinstance(m, _PIXEL_LOSSES)]
+        if bad:
+            raise ConfigError(
+                f"{where}: class_balance on the occupancy channel weights each cell (occupied vs "
+                f"free), which only per-pixel losses take; {', '.join(bad)} cannot"
+            )
 
 
 def _loss_from_config(spec: Any):
@@ -151,6 +196,8 @@ class OGMTask(L.LightningModule):
 
         self.net = build_network(self.backbone_cfg, self.input_channels, self.head_cfgs)
         self.losses = nn.ModuleList(_loss_from_config(h.loss) for h in self.head_cfgs)
+        for i, (h, loss_fn) in enumerate(zip(self.head_cfgs, self.losses)):
+            _pair_loss_with_head(i, h, loss_fn)
         bounds, start = [], 0
         for h in self.head_cfgs:
             bounds.append((start, start + len(h.channels)))
@@ -226,20 +273,19 @@ class OGMTask(L.LightningModule):
             return self.net(targets, self.context, return_logits=True)
         return self.net(inputs, self.context, sampling_mask=sampling_mask, return_logits=True)
 
-    def _cell_weight(self, i: int, target: Tensor) -> Tensor | None:
+    def _loss_weight(self, i: int, target: Tensor) -> Tensor | None:
+        """Class-balance weight of head ``i``: per channel ``(C,)``, or per cell when the head
+        balances the occupancy channel (occupied vs free: ``binary_cell_weights``)."""
         entry = self._balance[i]
         if entry is None:
             return None
-        weight = torch.ones_like(target)
-        if "channel" in entry:
-            weight = weight * entry["channel"].to(target).view(1, 1, -1, 1, 1)
-        if "occupied" in entry:
-            k = int(entry["occupancy_index"])
-            occ = target[:, :, k]
-            w = torch.ones_like(occ)
-            w = torch.where(occ >= 2 / 3, entry["occupied"].to(occ), w)
-            w = torch.where(occ < 1 / 3, entry["free"].to(occ), w)
-            weight[:, :, k] = weight[:, :, k] * w
+        per_channel = entry.get("channel", torch.ones(target.shape[2])).to(target)
+        if "occupied" not in entry:
+            return per_channel
+        weight = per_channel.view(1, 1, -1, 1, 1).expand_as(target).clone()
+        k = int(entry["occupancy_index"])
+        pair = torch.stack([entry["free"], entry["occupied"]]).to(target)
+        weight[:, :, k] = weight[:, :, k] * binary_cell_weights(target[:, :, k], pair)
         return weight
 
     def compute_loss(self, preds: Tensor, logits: Tensor, target: Tensor) -> tuple[Tensor, dict[str, Tensor]]:
@@ -249,13 +295,10 @@ class OGMTask(L.LightningModule):
         parts: dict[str, Tensor] = {}
         for i, (h, sl, loss_fn) in enumerate(zip(self.head_cfgs, self.head_slices, self.losses)):
             p, z, t = preds[:, first:, sl], logits[:, first:, sl], target[:, first:, sl]
-            kwargs: dict[str, Any] = {}
-            w = self._cell_weight(i, t)
-            if w is not None:
-                kwargs["weight"] = w
-            if h.activation == "sigmoid" and getattr(loss_fn, "accepts_logits", False):
-                kwargs["logits"] = z
-            value = loss_fn(p, t, **kwargs)
+            w = self._loss_weight(i, t)
+            # BCE under a sigmoid head reads the logits (see _pair_loss_with_head)
+            on_logits = isinstance(loss_fn, BCELoss) and loss_fn.logits
+            value = loss_fn(z if on_logits else p, t, weight=w)
             parts[h.name] = value
             total = total + h.weight * value
         return total, parts

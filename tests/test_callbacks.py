@@ -1,0 +1,442 @@
+"""The visual callbacks: setup errors, logger plumbing, and tiny fits with every callback on and
+W&B offline (files in the run directory and in the offline W&B run, config pushed)."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+from types import SimpleNamespace
+from typing import Any
+
+import numpy as np
+import pytest
+import torch
+
+from callbacks import (
+    ClassStatistics,
+    HorizonCurves,
+    OGMSaveConfigCallback,
+    PredictionGrid,
+    RolloutVideo,
+    SemanticMaps,
+    push_config,
+)
+from callbacks import _common as C
+from ogm_lightning.channels import SEMANTIC_CLASSES
+from ogm_lightning.errors import ConfigError
+
+REPO = Path(__file__).resolve().parent.parent
+
+
+@pytest.fixture(scope="module")
+def toy_dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    from ogm_lightning.data.generate import SyntheticConfig, generate_dataset
+
+    out = tmp_path_factory.mktemp("cbdata") / "toy"
+    cfg = SyntheticConfig(world="toy", train=4, val=4, test=2, test_long=2, grid_size=64, seed=0)
+    generate_dataset(cfg, out, workers=0, progress=False)
+    return out
+
+
+@pytest.fixture()
+def wandb_offline(tmp_path: Path, monkeypatch: pytest.MonkeyPatch):
+    """W&B offline for one test, its global files kept under tmp_path; finishes the run after."""
+    monkeypatch.setenv("WANDB_MODE", "offline")
+    monkeypatch.setenv("WANDB_SILENT", "true")
+    for var in ("WANDB_CONFIG_DIR", "WANDB_CACHE_DIR", "WANDB_DATA_DIR", "WANDB_ARTIFACT_DIR"):
+        monkeypatch.setenv(var, str(tmp_path / "wandb_home" / var.lower()))
+    import wandb
+
+    yield wandb
+    wandb.finish()
+
+
+def wandb_run_records(save_dir: Path) -> tuple[dict[str, Any], Any]:
+    """``(config, run record)`` read back from the offline run's ``run-*.wandb`` log.
+
+    W&B >= 0.19 writes ``files/config.yaml`` only when a run is synced, so the config is read
+    from the transaction log (LevelDB-style blocks of records; protobuf ``Record`` messages).
+    """
+    from wandb.proto import wandb_internal_pb2 as pb
+
+    runs = sorted(save_dir.glob("wandb/offline-run-*"))
+    assert runs, f"no offline W&B run under {save_dir}"
+    cfg_yaml = runs[-1] / "files" / "config.yaml"
+    (log,) = runs[-1].glob("run-*.wandb")
+    data = log.read_bytes()
+    assert data[:4] == b":W&B"
+    payloads, pos, block, buf = [], 7, 32768, b""
+    while pos + 7 <= len(data):
+        if block - pos % block < 7:
+            pos += block - pos % block
+            continue
+        length, kind = int.from_bytes(data[pos + 4 : pos + 6], "little"), data[pos + 6]
+        chunk = data[pos + 7 : pos + 7 + length]
+        pos += 7 + length
+        if kind == 1:
+            payloads.append(chunk)
+        elif kind == 2:
+            buf = chunk
+        elif kind == 3:
+            buf += chunk
+        elif kind == 4:
+            payloads.append(buf + chunk)
+    config: dict[str, Any] = {}
+    run = None
+    for raw in payloads:
+        rec = pb.Record()
+        rec.ParseFromString(raw)
+        which = rec.WhichOneof("record_type")
+        if which == "run":
+            run = rec.run
+        if which in ("run", "config"):
+            for item in (rec.run.config if which == "run" else rec.config).update:
+                config[item.key] = json.loads(item.value_json)
+    if cfg_yaml.is_file():  # a synced run: the file is authoritative
+        import yaml
+
+        config = {k: v["value"] for k, v in yaml.safe_load(cfg_yaml.read_text()).items()}
+    return config, run
+
+
+def fake_trainer(dm: Any = None, loggers: list | None = None) -> SimpleNamespace:
+    return SimpleNamespace(datamodule=dm, loggers=loggers or [], global_step=3, is_global_zero=True)
+
+
+def ready_datamodule(root: Path, **kwargs: Any):
+    from ogm_lightning.data.datamodule import OGMDataModule
+
+    dm = OGMDataModule(root=str(root), batch_size=2, **kwargs)
+    dm.setup("fit")
+    return dm
+
+
+# --------------------------------------------------------------------------- setup errors
+def test_channel_not_predicted_is_a_setup_error(toy_dataset: Path) -> None:
+    dm = ready_datamodule(toy_dataset)
+    module = SimpleNamespace(target_channels=["occupancy"])
+    with pytest.raises(
+        ConfigError, match=r"'vehicle' is not predicted; the heads predict \['occupancy'\]"
+    ):
+        PredictionGrid(channel="vehicle").setup(fake_trainer(dm), module, "fit")
+    with pytest.raises(
+        ConfigError, match=r"no semantic channel \(predicted channels: \['occupancy'\]\)"
+    ):
+        SemanticMaps().setup(fake_trainer(dm), module, "fit")
+    with pytest.raises(ConfigError, match="no semantic channel"):
+        RolloutVideo(channel="semantic").setup(fake_trainer(dm), module, "fit")
+    skipped = SemanticMaps(on_missing="skip")
+    with pytest.warns(UserWarning, match="skipping"):
+        skipped.setup(fake_trainer(dm), module, "fit")
+    skipped.on_validation_epoch_end(fake_trainer(dm), module)  # inactive: does nothing
+
+
+def test_too_many_sequences_or_too_short_split(toy_dataset: Path) -> None:
+    dm = ready_datamodule(toy_dataset)
+    module = SimpleNamespace(target_channels=["occupancy"])
+    with pytest.raises(ConfigError, match=r"num_sequences=5 but split 'val' .* has only 4"):
+        PredictionGrid(num_sequences=5).setup(fake_trainer(dm), module, "fit")
+    with pytest.raises(ConfigError, match="has only 2"):
+        RolloutVideo(num_sequences=3).setup(fake_trainer(dm), module, "fit")
+    with pytest.raises(ConfigError, match="10-frame sequences but 20 frames"):
+        RolloutVideo(split="val").setup(fake_trainer(dm), module, "fit")
+    with pytest.raises(ConfigError, match="splits: train, val, test, test_long"):
+        PredictionGrid(split="nope").setup(fake_trainer(dm), module, "fit")
+    with pytest.raises(ConfigError, match="OGMDataModule"):
+        PredictionGrid().setup(fake_trainer(None), module, "fit")
+    cb = HorizonCurves(max_sequences=50)  # a cap, not a demand: a smaller split is used whole
+    cb.setup(fake_trainer(dm), module, "fit")
+    assert cb.indices == [0, 1]
+
+
+def test_bad_options() -> None:
+    with pytest.raises(ConfigError, match="mode"):
+        SemanticMaps(mode="max")
+    with pytest.raises(ConfigError, match="on_missing"):
+        SemanticMaps(on_missing="ignore")
+    with pytest.raises(ConfigError, match="num_sequences"):
+        PredictionGrid(num_sequences=0)
+    with pytest.raises(ConfigError, match="unknown metrics"):
+        HorizonCurves(metrics=["psnr"])
+    with pytest.raises(ConfigError, match="fps"):
+        RolloutVideo(fps=0)
+
+
+def test_sequences_are_fixed_by_the_seed(toy_dataset: Path) -> None:
+    assert C.pick_sequences(40, 4, 0) == C.pick_sequences(40, 4, 0)
+    assert len(set(C.pick_sequences(40, 4, 0))) == 4
+    assert C.pick_sequences(40, 4, 0) != C.pick_sequences(40, 4, 1)
+    dm = ready_datamodule(toy_dataset)
+    a, b = PredictionGrid(num_sequences=3, seed=7), PredictionGrid(num_sequences=3, seed=7)
+    module = SimpleNamespace(target_channels=["occupancy"])
+    a.setup(fake_trainer(dm), module, "fit")
+    b.setup(fake_trainer(dm), module, "fit")
+    assert a.indices == b.indices
+
+
+# --------------------------------------------------------------------------- logger plumbing
+class FakeWriter:
+    def __init__(self) -> None:
+        self.calls: list[tuple] = []
+
+    def add_image(self, tag, img, global_step=None, dataformats="CHW") -> None:
+        self.calls.append(("image", tag, img.shape, global_step, dataformats))
+
+    def add_text(self, tag, text, global_step=None) -> None:
+        self.calls.append(("text", tag, text, global_step))
+
+
+def test_media_reach_tensorboard_like_loggers_and_never_fail_on_csv(tmp_path: Path) -> None:
+    from lightning.pytorch.loggers import CSVLogger
+
+    tb = SimpleNamespace(experiment=FakeWriter())
+    trainer = fake_trainer(loggers=[CSVLogger(tmp_path), tb])
+    img = np.zeros((4, 6, 3), np.uint8)
+    C.log_images(trainer, "val/prediction_grid", [img, img])
+    C.log_gif(trainer, "test_long/rollout", tmp_path / "x.gif")
+    C.log_table(trainer, "data/t", ["a", "b"], [[1, 2.5]])
+    kinds = [c[:2] for c in tb.experiment.calls]
+    assert kinds == [
+        ("image", "val/prediction_grid/0"),
+        ("image", "val/prediction_grid/1"),
+        ("text", "data/t"),
+    ]
+    assert tb.experiment.calls[0][2:] == ((4, 6, 3), 3, "HWC")
+    assert "| 1 | 2.5 |" in tb.experiment.calls[2][2]
+    C.log_images(fake_trainer(loggers=[]), "k", [img])  # logger=False
+
+
+def test_ego_marker_choice(toy_dataset: Path) -> None:
+    dm = ready_datamodule(toy_dataset)
+    assert C.ego_for(dm.manifest, "auto") is None  # the toy world has no ego vehicle
+    assert C.ego_for(dm.manifest, False) is None
+    assert C.ego_for(dm.manifest, True) == (29, 35, 25, 39)  # 4.6 m x 1.9 m at 1/3 m, 64 cells
+    ego_world = SimpleNamespace(
+        generator={"name": "evidential", "params": {"ego_length": 3.0, "ego_width": 1.0}},
+        grid_shape=(128, 128),
+        cell_size=0.5,
+    )
+    assert C.ego_for(ego_world, "auto") == (63, 65, 61, 67)
+
+
+class CountingModule(torch.nn.Module):
+    """Stands in for the task in :func:`callbacks._common.collect`: counts forward passes."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.w = torch.nn.Parameter(torch.ones(()))
+        self.device = torch.device("cpu")
+        self.calls = 0
+
+    def forward(self, x, targets=None):
+        self.calls += 1
+        return (targets[:, 1:] * self.w, None)
+
+
+def test_rollouts_are_shared_while_the_weights_stay(toy_dataset: Path) -> None:
+    dm = ready_datamodule(toy_dataset)
+    ds = dm.dataset("val", 10)
+    module, trainer = CountingModule(), SimpleNamespace(precision_plugin=None)
+    x, y, p = C.collect(trainer, module, ds, [0, 2], 8)
+    assert x.shape[:2] == (2, 10) and p.shape[:2] == (2, 9) and module.calls == 1
+    C.collect(trainer, module, ds, [0, 2], 8)
+    assert module.calls == 1  # same split, sequences and weights: no second forward
+    with torch.no_grad():
+        module.w.mul_(0.5)
+    C.collect(trainer, module, ds, [0, 2], 8)
+    C.collect(trainer, module, ds, [1, 2], 8)
+    assert module.calls == 3 and module.training
+
+
+def test_run_dir_fallback(tmp_path: Path) -> None:
+    trainer = SimpleNamespace(default_root_dir=str(tmp_path / "root"))
+    assert C.run_dir(trainer, SimpleNamespace(run_dir=None)) == tmp_path / "root"
+    assert C.run_dir(trainer, SimpleNamespace(run_dir=tmp_path / "run")) == tmp_path / "run"
+    assert C.media_path(trainer, SimpleNamespace(), "k", "a.png").parent.is_dir()
+
+
+# --------------------------------------------------------------------------- tiny fits
+def _read_csv(path: Path) -> list[dict[str, str]]:
+    with path.open() as f:
+        return list(csv.DictReader(f))
+
+
+def test_fit_and_test_with_every_callback_wandb_offline(
+    toy_dataset: Path, tmp_path: Path, wandb_offline
+) -> None:
+    import imageio.v3 as iio
+    import lightning as L
+    from lightning.pytorch.loggers import WandbLogger
+
+    from ogm_lightning.data.datamodule import OGMDataModule
+    from ogm_lightning.heads import HeadConfig
+    from ogm_lightning.task import BackboneConfig, OGMTask
+
+    heads = [
+        HeadConfig(),
+        HeadConfig(name="semantic", channels=list(SEMANTIC_CLASSES), activation="softmax"),
+    ]
+    task = OGMTask(
+        backbone=BackboneConfig(num_hidden=[4], filter_size=3, patch_size=8), heads=heads
+    )
+    run = tmp_path / "run"
+    task.run_dir = run
+    dm = OGMDataModule(root=str(toy_dataset), batch_size=2, target_channels=task.target_channels)
+    logger = WandbLogger(
+        offline=True,
+        save_dir=str(run),
+        project="ogm-tests",
+        name="tiny",
+        tags=["tiny", "cb"],
+        group="tests",
+    )
+    cbs = [
+        PredictionGrid(num_sequences=2, ego=True),
+        SemanticMaps(num_sequences=2, mode="intensity"),
+        RolloutVideo(num_sequences=1),
+        HorizonCurves(max_sequences=2, metrics=["mse", "ap"]),  # IS is the costly one
+        ClassStatistics(),
+    ]
+    config = {
+        "model": {
+            "backbone": {"num_hidden": [4], "patch_size": 8},
+            "heads": ["occupancy", "semantic"],
+        },
+        "data": {"root": str(toy_dataset), "batch_size": 2},
+        "trainer": {"max_epochs": 1, "callbacks": ["PredictionGrid", "SemanticMaps"]},
+        "run_dir": str(run),
+    }
+    assert push_config([logger], config) == 1
+    trainer = L.Trainer(
+        max_epochs=1,
+        accelerator="cpu",
+        logger=logger,
+        callbacks=cbs,
+        default_root_dir=str(run),
+        enable_progress_bar=False,
+        enable_model_summary=False,
+        enable_checkpointing=False,
+        log_every_n_steps=1,
+    )
+    trainer.fit(task, datamodule=dm)
+    trainer.test(task, datamodule=dm)
+    wandb_offline.finish()
+
+    media = run / "media"
+    grid = iio.imread(media / "prediction_grid" / "val_epoch000.png")
+    sem = iio.imread(media / "semantic_maps" / "val_epoch000.png")
+    # 2 sequences of (inputs, GT, pred) rows of 128-pixel tiles (64 cells, scale 2), 3 columns wide
+    assert grid.shape[0] > 2 * 3 * 128 and grid.shape[1] > 5 * 128
+    assert sem.shape == grid.shape
+    for name in ("test_long_fit_end.gif", "test_long_test_end.gif"):
+        frames = iio.imread(media / "rollout" / name, index=None)
+        assert (
+            frames.ndim == 4 and frames.shape[0] >= 15
+        )  # context + 15 steps (identical frames merge)
+    assert (media / "horizon_curves" / "fit_end.png").is_file()
+    assert (media / "horizon_curves" / "test.png").is_file()
+    rows = _read_csv(run / "tables" / "horizon_curves_test.csv")
+    assert {r["run"] for r in rows} == {"predrnnpp", "persistence"}
+    assert {r["channel"] for r in rows} == set(task.target_channels)
+    assert {r["metric"] for r in rows} == {"mse", "is", "ap", "accuracy"}
+    assert max(int(r["step"]) for r in rows) == 15
+    assert len(rows) == 2 * 7 * 4 * 15
+    fit_rows = _read_csv(run / "tables" / "horizon_curves_fit_end.csv")
+    assert len(fit_rows) == 2 * 7 * 2 * 15 and {r["metric"] for r in fit_rows} == {"mse", "ap"}
+    stats = _read_csv(run / "tables" / "class_statistics.csv")
+    assert {"train", "val"} <= {r["split"] for r in stats} and "vehicle" in {
+        r["class"] for r in stats
+    }
+    assert "| split | class |" in (run / "tables" / "class_statistics.md").read_text()
+
+    (wb,) = sorted(run.glob("wandb/offline-run-*"))
+    wmedia = wb / "files" / "media"
+    assert list((wmedia / "images" / "val").glob("prediction_grid_*.png"))
+    assert list((wmedia / "images" / "val").glob("semantic_maps_*.png"))
+    assert list((wmedia / "images" / "fit_end").glob("horizon_curves_*.png"))
+    assert list((wmedia / "images" / "test").glob("horizon_curves_*.png"))
+    assert len(list((wmedia / "videos" / "test_long").glob("rollout_*.gif"))) == 2
+    assert list((wmedia / "table" / "data").glob("class_statistics_*.table.json"))
+    assert list((wmedia / "table" / "test").glob("horizon_curves_table_*.table.json"))
+
+    wconfig, wrun = wandb_run_records(run)
+    for key, value in config.items():
+        assert wconfig[key] == value, key
+    assert (
+        wrun.display_name == "tiny"
+        and list(wrun.tags) == ["tiny", "cb"]
+        and wrun.run_group == "tests"
+    )
+
+
+def test_cli_pushes_the_resolved_config_to_wandb(
+    toy_dataset: Path, tmp_path: Path, wandb_offline, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The real CLI class with configs/trainer/callbacks.yaml: every callback from YAML, and the
+    W&B run's config equal to the resolved CLI config (the config.yaml the CLI writes)."""
+    import yaml
+
+    from ogm_lightning.cli import OGMCLI
+    from ogm_lightning.data.datamodule import OGMDataModule
+    from ogm_lightning.task import OGMTask
+
+    monkeypatch.setattr("sys.argv", ["ogm_lightning"])  # LightningCLI reads args= only
+    run = tmp_path / "clirun"
+    args = [
+        f"--config={REPO / 'configs' / 'default.yaml'}",
+        f"--config={REPO / 'configs' / 'trainer' / 'callbacks.yaml'}",
+        f"--data.root={toy_dataset}",
+        "--data.batch_size=2",
+        "--model.backbone.num_hidden=[4]",
+        "--model.backbone.patch_size=8",
+        "--trainer.accelerator=cpu",
+        "--trainer.max_epochs=1",
+        "--trainer.limit_train_batches=1",
+        "--trainer.limit_val_batches=1",
+        "--trainer.enable_model_summary=false",
+        "--trainer.logger.init_args.tags=[cli,tiny]",
+        "--trainer.logger.init_args.group=loss-study",
+        f"--run_dir={run}",
+    ]
+    with pytest.warns(UserWarning, match="SemanticMaps: the heads predict no semantic channel"):
+        cli = OGMCLI(
+            OGMTask,
+            OGMDataModule,
+            subclass_mode_model=False,
+            subclass_mode_data=False,
+            save_config_callback=OGMSaveConfigCallback,
+            save_config_kwargs={"overwrite": True},
+            args=args,
+            run=False,
+            auto_configure_optimizers=False,
+        )
+        names = [type(cb).__name__ for cb in cli.trainer.callbacks]
+        for n in (
+            "PredictionGrid",
+            "SemanticMaps",
+            "RolloutVideo",
+            "HorizonCurves",
+            "ClassStatistics",
+        ):
+            assert n in names
+        cli.trainer.fit(cli.model, datamodule=cli.datamodule)
+    wandb_offline.finish()
+
+    (saver,) = [cb for cb in cli.trainer.callbacks if isinstance(cb, OGMSaveConfigCallback)]
+    written = yaml.safe_load((run / "config.yaml").read_text())
+    assert saver.pushed_config == written
+    wconfig, wrun = wandb_run_records(run)
+    for key, value in written.items():
+        assert wconfig[key] == value, key
+    assert wconfig["trainer"]["max_epochs"] == 1 and wconfig["data"]["root"] == str(toy_dataset)
+    assert list(wrun.tags) == ["cli", "tiny"] and wrun.run_group == "loss-study"
+    assert wrun.display_name == run.name
+    for rel in (
+        "media/prediction_grid/val_epoch000.png",
+        "media/rollout/test_long_fit_end.gif",
+        "media/horizon_curves/fit_end.png",
+        "tables/class_statistics.csv",
+    ):
+        assert (run / rel).is_file(), rel
+    assert not (run / "media" / "semantic_maps").exists()

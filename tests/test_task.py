@@ -1,0 +1,114 @@
+"""OGMTask: loss over frames, heads and their losses, class balance, persistence through the task."""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import pytest
+import torch
+import torch.nn.functional as F
+
+from ogm_lightning.errors import ConfigError, DataError
+from ogm_lightning.heads import HeadConfig
+from ogm_lightning.losses import class_balanced_weights
+from ogm_lightning.task import BackboneConfig, OGMTask
+
+TINY = BackboneConfig(num_hidden=[4], filter_size=3, patch_size=4)
+
+
+def _task(heads: list[HeadConfig], **kw) -> OGMTask:
+    return OGMTask(backbone=TINY, heads=heads, **kw)
+
+
+def _manifest(counts: dict) -> SimpleNamespace:
+    return SimpleNamespace(class_counts={"train": counts}, path="manifest.json")
+
+
+def test_loss_frames_all_vs_future() -> None:
+    preds = torch.rand(2, 9, 1, 8, 8)
+    target = torch.rand(2, 9, 1, 8, 8)
+    all_frames, _ = _task([HeadConfig()], loss_frames="all").compute_loss(preds, preds, target)
+    future, _ = _task([HeadConfig()], loss_frames="future").compute_loss(preds, preds, target)
+    torch.testing.assert_close(all_frames, (preds - target).abs().mean())
+    torch.testing.assert_close(future, (preds[:, 4:] - target[:, 4:]).abs().mean())
+
+
+def test_heads_weights_and_bce_on_logits() -> None:
+    heads = [
+        HeadConfig(name="occ", channels=["occupancy"], loss="l2", weight=2.0),
+        HeadConfig(name="sem", channels=["vehicle", "pedestrian"], activation="sigmoid", loss="bce", weight=0.5),
+    ]
+    task = _task(heads)
+    logits = torch.randn(2, 9, 3, 8, 8) * 4
+    preds = torch.cat([logits[:, :, :1], torch.sigmoid(logits[:, :, 1:])], dim=2)
+    target = (torch.rand(2, 9, 3, 8, 8) > 0.5).float()
+    total, parts = task.compute_loss(preds, logits, target)
+    l2 = F.mse_loss(preds[:, :, :1], target[:, :, :1])
+    bce = F.binary_cross_entropy_with_logits(logits[:, :, 1:], target[:, :, 1:])
+    torch.testing.assert_close(parts["occ"], l2)
+    torch.testing.assert_close(parts["sem"], bce)
+    torch.testing.assert_close(total, 2.0 * l2 + 0.5 * bce)
+
+
+def test_class_balance_weights_semantic_channels_and_occupancy() -> None:
+    counts = {
+        "vehicle": {"cells": 1000}, "pedestrian": {"cells": 10},
+        "occupied": {"cells": 100}, "free_space": {"cells": 900},
+    }
+    heads = [
+        HeadConfig(name="occ", channels=["occupancy"], loss="l1", class_balance=0.99),
+        HeadConfig(name="sem", channels=["vehicle", "pedestrian"], loss="l1", class_balance=0.99),
+    ]
+    task = _task(heads)
+    task._setup_balance(_manifest(counts))
+    preds, target = torch.rand(1, 4, 3, 4, 4), torch.rand(1, 4, 3, 4, 4)
+    target[:, :, 0] = (target[:, :, 0] > 0.5).float()
+    _, parts = task.compute_loss(preds, preds, target)
+    w_sem = class_balanced_weights([1000, 10], 0.99)
+    expect_sem = ((preds[:, :, 1:] - target[:, :, 1:]).abs() * w_sem.view(1, 1, 2, 1, 1)).mean()
+    torch.testing.assert_close(parts["sem"], expect_sem)
+    w_occ, w_free = class_balanced_weights([100, 900], 0.99)
+    cell_w = torch.where(target[:, :, :1] > 0.5, w_occ, w_free)
+    torch.testing.assert_close(parts["occ"], ((preds[:, :, :1] - target[:, :, :1]).abs() * cell_w).mean())
+    assert w_sem[1] > w_sem[0] and w_occ > w_free  # the rare class weighs more
+
+
+def test_class_balance_errors() -> None:
+    with pytest.raises(ConfigError, match="only per-pixel losses"):
+        _task([HeadConfig(loss={"name": "ssim", "window_size": 3}, class_balance=0.9)])
+    with pytest.raises(ConfigError, match=r"β must lie in \[0, 1\)"):
+        _task([HeadConfig(class_balance=1.0)])
+    task = _task([HeadConfig(), HeadConfig(name="sem", channels=["cyclist"], class_balance=0.9)])
+    with pytest.raises(DataError, match="needs class_counts.train for \\['cyclist'\\]"):
+        task._setup_balance(_manifest({"vehicle": {"cells": 3}}))
+    with pytest.raises(DataError, match="lacks"):
+        task._setup_balance(SimpleNamespace(class_counts={}, path="m.json"))
+
+
+def test_head_config_errors() -> None:
+    with pytest.raises(ConfigError, match="unknown channel 'car'"):
+        _task([HeadConfig(channels=["car"])])
+    with pytest.raises(ConfigError, match="already predicted"):
+        _task([HeadConfig(name="a"), HeadConfig(name="b")])
+    with pytest.raises(ConfigError, match="weight must be >= 0"):
+        _task([HeadConfig(weight=-1.0)])
+    with pytest.raises(ConfigError, match="every input channel needs a head"):
+        _task([HeadConfig(name="sem", channels=["vehicle"])])
+    with pytest.raises(ConfigError, match="needs activation: sigmoid"):
+        _task([HeadConfig(loss={"name": "bce", "logits": True})])
+    with pytest.raises(ConfigError, match="unknown loss"):
+        _task([HeadConfig(loss="nope")])
+
+
+def test_persistence_through_the_task_test_loop() -> None:
+    task = OGMTask(backbone=BackboneConfig(name="persistence"), heads=[HeadConfig()], test_horizons=[2])
+    assert task.configure_optimizers() is None
+    target = torch.rand(3, 8, 1, 16, 16)
+    preds, _ = task(target[:, :, :1], targets=target)
+    torch.testing.assert_close(preds[:, 4:], target[:, 4:5].expand(-1, 3, -1, -1, -1))
+    task.on_test_start()
+    task.test_step((target, target), 0)
+    result = task.test_metrics.compute()
+    mse = result["horizons"][(2, "occupancy", "mse")]["value"]
+    expect = (target[:, 4:5] - target[:, 5:7]).pow(2).mean()
+    torch.testing.assert_close(mse.float(), expect, rtol=1e-5, atol=1e-7)
