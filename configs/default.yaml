@@ -5,7 +5,7 @@ seed_everything: 0
 trainer:
   accelerator: auto
   devices: 1
-  max_epochs: 6
+  max_epochs: 15
   log_every_n_steps: 10
   gradient_clip_val: 1.0
   logger:
@@ -67,7 +67,7 @@ model:
     mode: linear
     start: 1.0
     end: 0.0
-    decay_steps: 150
+    decay_steps: 400
   lr: 0.001
   lr_decay: 0.977
   loss_frames: all

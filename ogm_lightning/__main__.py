@@ -18,6 +18,7 @@ PROJECT_COMMANDS = ("prepare", "data", "report")
 
 def main(argv: list[str] | None = None) -> int:
     """Run the CLI; returns the exit status."""
+    given = argv
     argv = list(sys.argv[1:] if argv is None else argv)
     # W&B must know it is offline before it is imported anywhere.
     os.environ.setdefault("WANDB_MODE", "offline")
@@ -30,7 +31,8 @@ def main(argv: list[str] | None = None) -> int:
             return run_project_command(argv)
         from ogm_lightning.cli import run_cli
 
-        run_cli(argv)
+        # None lets LightningCLI read sys.argv itself (it warns when given both)
+        run_cli(None if given is None else argv)
         return 0
     except OGMError as e:
         print(f"error: {e}", file=sys.stderr)
