@@ -23,7 +23,9 @@ CONFIGS = {
 }
 
 
-def step_time(cfg: dict, device: torch.device, repeats: int, frames: int = 10, context: int = 5) -> tuple[float, float]:
+def step_time(
+    cfg: dict, device: torch.device, repeats: int, frames: int = 10, context: int = 5
+) -> tuple[float, float]:
     model = PredRNNpp(1, 1, cfg["num_hidden"], cfg["filter_size"], cfg["patch_size"]).to(device)
     opt = torch.optim.Adam(model.parameters(), lr=1e-3)
     x = torch.rand(cfg["batch"], frames, 1, 128, 128, device=device)
@@ -45,7 +47,9 @@ def step_time(cfg: dict, device: torch.device, repeats: int, frames: int = 10, c
             torch.cuda.synchronize(device)
         if i:
             times.append(time.perf_counter() - t0)
-    peak = torch.cuda.max_memory_allocated(device) / 2**20 if device.type == "cuda" else float("nan")
+    peak = (
+        torch.cuda.max_memory_allocated(device) / 2**20 if device.type == "cuda" else float("nan")
+    )
     return min(times), peak
 
 
@@ -60,7 +64,12 @@ def main() -> None:
     for name in args.configs:
         cfg = CONFIGS[name]
         t, peak = step_time(cfg, device, args.repeats)
-        params = sum(p.numel() for p in PredRNNpp(1, 1, cfg["num_hidden"], cfg["filter_size"], cfg["patch_size"]).parameters())
+        params = sum(
+            p.numel()
+            for p in PredRNNpp(
+                1, 1, cfg["num_hidden"], cfg["filter_size"], cfg["patch_size"]
+            ).parameters()
+        )
         print(
             f"{name:8s} hidden={cfg['num_hidden']} k={cfg['filter_size']} p={cfg['patch_size']} "
             f"batch={cfg['batch']}×10 frames: {t:.3f} s/step, {cfg['batch'] / t:.1f} seq/s, "

@@ -28,7 +28,9 @@ STORAGE_DTYPE = "uint8"
 CHANNEL_INDEX: dict[str, int] = {name: i for i, name in enumerate(CHANNELS)}
 
 
-def channel_indices(names: list[str] | tuple[str, ...], *, available: tuple[str, ...] = CHANNELS) -> list[int]:
+def channel_indices(
+    names: list[str] | tuple[str, ...], *, available: tuple[str, ...] = CHANNELS
+) -> list[int]:
     """Indices of ``names`` in ``available``; raises :class:`~ogm_lightning.errors.ConfigError` naming
     the unknown channel and listing the valid ones."""
     from ogm_lightning.errors import ConfigError

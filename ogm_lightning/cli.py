@@ -50,7 +50,9 @@ class OGMCLI(LightningCLI):
     """
 
     def add_arguments_to_parser(self, parser: LightningArgumentParser) -> None:
-        parser.add_argument("--run_dir", type=str | None, default=None, help="directory of this run's outputs")
+        parser.add_argument(
+            "--run_dir", type=str | None, default=None, help="directory of this run's outputs"
+        )
         parser.link_arguments("data.context", "model.context")
         parser.link_arguments("data.horizon", "model.horizon")
         parser.link_arguments("data.input_channels", "model.input_channels")
@@ -78,7 +80,9 @@ class OGMCLI(LightningCLI):
         cfg = self.config[self.subcommand] if self.subcommand else self.config
         run_dir = cfg.get("run_dir")
         if not run_dir:
-            run_dir = str(Path("runs") / f"{self.subcommand or 'run'}-{time.strftime('%Y%m%d-%H%M%S')}")
+            run_dir = str(
+                Path("runs") / f"{self.subcommand or 'run'}-{time.strftime('%Y%m%d-%H%M%S')}"
+            )
             cfg["run_dir"] = run_dir
         self.run_dir = Path(run_dir)
         if cfg.trainer.get("default_root_dir") in (None, "", os.getcwd()):

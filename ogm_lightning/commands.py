@@ -16,8 +16,17 @@ def _parser() -> argparse.ArgumentParser:
     src = prep.add_subparsers(dest="source", required=True)
     syn = src.add_parser("synthetic", help="simulate a traffic world")
     syn.add_argument("--out", required=True, help="data set directory to create")
-    syn.add_argument("--world", default="evidential", help="world simulation: evidential (LiDAR + Dempster-Shafer, default) or toy (the study's synthetic set)")
-    syn.add_argument("--num-sequences", type=int, default=None, help="recordings to simulate (default: what the split sizes need)")
+    syn.add_argument(
+        "--world",
+        default="evidential",
+        help="world simulation: evidential (LiDAR + Dempster-Shafer, default) or toy (the study's synthetic set)",
+    )
+    syn.add_argument(
+        "--num-sequences",
+        type=int,
+        default=None,
+        help="recordings to simulate (default: what the split sizes need)",
+    )
     syn.add_argument("--seed", type=int, default=0)
     syn.add_argument("--train", type=int, default=300, help="train windows")
     syn.add_argument("--val", type=int, default=40, help="validation windows")
@@ -36,25 +45,50 @@ def _parser() -> argparse.ArgumentParser:
     common.add_argument("--frame-interval", type=float, default=0.1, help="seconds per frame")
     common.add_argument("--cell-size", type=float, default=1 / 3, help="metres per cell")
     common.add_argument(
-        "--fractions", default=None, help="split fractions of the recordings, e.g. train=0.8,val=0.1,test=0.1"
+        "--fractions",
+        default=None,
+        help="split fractions of the recordings, e.g. train=0.8,val=0.1,test=0.1",
     )
     common.add_argument("--seed", type=int, default=0, help="seed of the recording shuffle")
     windows = argparse.ArgumentParser(add_help=False)
     windows.add_argument("--window", type=int, default=10, help="frames per train/val/test window")
     windows.add_argument("--long-window", type=int, default=20, help="frames per long-test window")
-    pts = src.add_parser("points", parents=[common, windows], help="LiDAR point-cloud recordings (.npz) → evidential grids")
-    pts.add_argument("sources", nargs="+", help=".npz files or directories of them (one per recording)")
+    pts = src.add_parser(
+        "points",
+        parents=[common, windows],
+        help="LiDAR point-cloud recordings (.npz) → evidential grids",
+    )
+    pts.add_argument(
+        "sources", nargs="+", help=".npz files or directories of them (one per recording)"
+    )
     pts.add_argument("--grid-size", type=int, default=128)
     pts.add_argument("--max-range", type=float, default=40.0, help="LiDAR range in metres")
-    pts.add_argument("--discount", type=float, default=0.9, help="ageing factor of the previous grid")
-    ogm = src.add_parser("ogm", parents=[common, windows], help="evidential grid arrays of the field's public code (HDF5/hickle/.npz)")
-    ogm.add_argument("paths", nargs="+", help="grid files (X_<split>.hkl with sources_<split>.hkl, .h5, .npz)")
+    pts.add_argument(
+        "--discount", type=float, default=0.9, help="ageing factor of the previous grid"
+    )
+    ogm = src.add_parser(
+        "ogm",
+        parents=[common, windows],
+        help="evidential grid arrays of the field's public code (HDF5/hickle/.npz)",
+    )
+    ogm.add_argument(
+        "paths", nargs="+", help="grid files (X_<split>.hkl with sources_<split>.hkl, .h5, .npz)"
+    )
     ogm.add_argument("--key", default=None, help="dataset key of the grids inside the file")
-    ogm.add_argument("--layout", default="occ_free", choices=["occ_free", "free_occ"], help="order of the two mass channels")
-    arr = src.add_parser("arrays", parents=[common], help="plain arrays (N, T, C, H, W) in .npy / .npz")
+    ogm.add_argument(
+        "--layout",
+        default="occ_free",
+        choices=["occ_free", "free_occ"],
+        help="order of the two mass channels",
+    )
+    arr = src.add_parser(
+        "arrays", parents=[common], help="plain arrays (N, T, C, H, W) in .npy / .npz"
+    )
     arr.add_argument("path", help=".npy or .npz file")
     arr.add_argument("--channels", required=True, help="comma-separated channel names of axis C")
-    arr.add_argument("--scale", type=float, default=None, help="divide integer arrays by this (e.g. 255)")
+    arr.add_argument(
+        "--scale", type=float, default=None, help="divide integer arrays by this (e.g. 255)"
+    )
 
     data = sub.add_parser("data", help="inspect a data set")
     dsub = data.add_subparsers(dest="action", required=True)
@@ -67,7 +101,9 @@ def _parser() -> argparse.ArgumentParser:
     rep = sub.add_parser("report", help="join the test tables of several runs")
     rep.add_argument("runs", nargs="+", help="run directories (or their tables/metrics.csv)")
     rep.add_argument("--names", nargs="*", default=None, help="row labels, one per run")
-    rep.add_argument("--baseline", default=None, help="label of the baseline run for relative changes")
+    rep.add_argument(
+        "--baseline", default=None, help="label of the baseline run for relative changes"
+    )
     rep.add_argument("--out", default=None, help="directory for the joined CSV / Markdown")
     return p
 
@@ -95,7 +131,9 @@ def _fractions(text: str | None) -> dict[str, float] | None:
         except ValueError:
             sep = ""
         if not sep:
-            raise ConfigError(f"--fractions: expected name=value pairs like train=0.8,val=0.1, got {part!r}")
+            raise ConfigError(
+                f"--fractions: expected name=value pairs like train=0.8,val=0.1, got {part!r}"
+            )
     return out
 
 
@@ -110,16 +148,37 @@ def _import(args: argparse.Namespace) -> Path:
     }
     if args.source == "arrays":
         return importers.import_arrays(
-            args.path, args.out, channels=[c.strip() for c in args.channels.split(",")], scale=args.scale, **common
+            args.path,
+            args.out,
+            channels=[c.strip() for c in args.channels.split(",")],
+            scale=args.scale,
+            **common,
         )
-    lengths = {"train": args.window, "val": args.window, "test": args.window, "test_long": args.long_window}
+    lengths = {
+        "train": args.window,
+        "val": args.window,
+        "test": args.window,
+        "test_long": args.long_window,
+    }
     if args.source == "points":
         return importers.import_point_clouds(
-            args.sources, args.out, window_lengths=lengths, seed=args.seed, grid_size=args.grid_size,
-            max_range=args.max_range, discount_factor=args.discount, **common,
+            args.sources,
+            args.out,
+            window_lengths=lengths,
+            seed=args.seed,
+            grid_size=args.grid_size,
+            max_range=args.max_range,
+            discount_factor=args.discount,
+            **common,
         )
     return importers.import_ogm_arrays(
-        args.paths, args.out, key=args.key, layout=args.layout, window_lengths=lengths, seed=args.seed, **common
+        args.paths,
+        args.out,
+        key=args.key,
+        layout=args.layout,
+        window_lengths=lengths,
+        seed=args.seed,
+        **common,
     )
 
 
@@ -146,7 +205,9 @@ def _prepare(args: argparse.Namespace) -> int:
     from ogm_lightning.data.validate import validate_dataset
 
     manifest = validate_dataset(out)
-    sizes = ", ".join(f"{k} {v.num_sequences}×{v.sequence_length}" for k, v in manifest.splits.items())
+    sizes = ", ".join(
+        f"{k} {v.num_sequences}×{v.sequence_length}" for k, v in manifest.splits.items()
+    )
     print(f"wrote {out} ({sizes} frames)")
     return 0
 
@@ -157,7 +218,10 @@ def _data(args: argparse.Namespace) -> int:
 
     if args.action == "check":
         m = validate_dataset(args.root, deep=not args.header_only)
-        sizes = ", ".join(f"{k}: {v.num_sequences} sequences × {v.sequence_length} frames" for k, v in m.splits.items())
+        sizes = ", ".join(
+            f"{k}: {v.num_sequences} sequences × {v.sequence_length} frames"
+            for k, v in m.splits.items()
+        )
         print(f"OK {Path(args.root)}: {sizes}; channels {', '.join(m.channels)}")
         return 0
     from ogm_lightning.data.format import load_manifest

@@ -44,7 +44,12 @@ class HeadConfig:
     class_balance: float | None = None
 
     def spec(self) -> HeadSpec:
-        return HeadSpec(channels=len(self.channels), activation=self.activation, layers=self.layers, hidden=self.hidden)
+        return HeadSpec(
+            channels=len(self.channels),
+            activation=self.activation,
+            layers=self.layers,
+            hidden=self.hidden,
+        )
 
 
 def default_heads() -> list[HeadConfig]:
@@ -67,14 +72,20 @@ def check_heads(heads: Sequence[HeadConfig]) -> None:
             raise ConfigError(f"{where}: channels is empty")
         for c in h.channels:
             if c not in CHANNELS:
-                raise ConfigError(f"{where}: unknown channel {c!r}; valid channels: {', '.join(CHANNELS)}")
+                raise ConfigError(
+                    f"{where}: unknown channel {c!r}; valid channels: {', '.join(CHANNELS)}"
+                )
             if c in seen:
-                raise ConfigError(f"{where}: channel {c!r} is already predicted by head {seen[c]!r}")
+                raise ConfigError(
+                    f"{where}: channel {c!r} is already predicted by head {seen[c]!r}"
+                )
             seen[c] = h.name
         if h.weight < 0:
             raise ConfigError(f"{where}: weight must be >= 0, got {h.weight}")
         if h.activation == "softmax" and any(c not in SEMANTIC_CLASSES for c in h.channels):
-            raise ConfigError(f"{where}: softmax is only meaningful over semantic classes, got {h.channels}")
+            raise ConfigError(
+                f"{where}: softmax is only meaningful over semantic classes, got {h.channels}"
+            )
         if h.class_balance is not None and not 0.0 <= h.class_balance < 1.0:
             raise ConfigError(f"{where}: class_balance β must lie in [0, 1), got {h.class_balance}")
         h.spec().check(where)
@@ -98,6 +109,10 @@ def load_loss_file(path: str) -> Any:
             except yaml.YAMLError as e:
                 raise ConfigError(f"{c}: not valid YAML ({e})") from None
             if not isinstance(spec, (str, dict)):
-                raise ConfigError(f"{c}: a loss file must hold a name or a mapping, got {type(spec).__name__}")
+                raise ConfigError(
+                    f"{c}: a loss file must hold a name or a mapping, got {type(spec).__name__}"
+                )
             return spec
-    raise ConfigError(f"loss file {path!r} not found (looked in {', '.join(str(c) for c in candidates)})")
+    raise ConfigError(
+        f"loss file {path!r} not found (looked in {', '.join(str(c) for c in candidates)})"
+    )

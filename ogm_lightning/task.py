@@ -105,10 +105,14 @@ def _pair_loss_with_head(i: int, head: HeadConfig, loss_fn: nn.Module) -> None:
         if head.activation == "sigmoid":
             loss_fn.logits = True
         elif loss_fn.logits:
-            raise ConfigError(f"{where}: bce with logits: true needs activation: sigmoid, got {head.activation!r}")
+            raise ConfigError(
+                f"{where}: bce with logits: true needs activation: sigmoid, got {head.activation!r}"
+            )
     elif any(isinstance(m, BCELoss) and m.logits for m in _modules_of(loss_fn)):
         # the other terms of a weighted sum read probabilities, so the whole sum does
-        raise ConfigError(f"{where}: bce inside a weighted sum takes probabilities; drop logits: true")
+        raise ConfigError(
+            f"{where}: bce inside a weighted sum takes probabilities; drop logits: true"
+        )
     if head.class_balance is not None and OCCUPANCY in head.channels:
         bad = [type(m).__name__ for m in _modules_of(loss_fn) if not isinstance(m, _PIXEL_LOSSES)]
         if bad:
@@ -180,7 +184,9 @@ class OGMTask(L.LightningModule):
         self.input_channels = list(input_channels or ["occupancy"])
         channel_indices(self.input_channels)
         if loss_frames not in LOSS_FRAMES:
-            raise ConfigError(f"model.loss_frames must be one of {LOSS_FRAMES}, got {loss_frames!r}")
+            raise ConfigError(
+                f"model.loss_frames must be one of {LOSS_FRAMES}, got {loss_frames!r}"
+            )
         if context < 1 or horizon < 1:
             raise ConfigError("model.context and model.horizon must be >= 1")
         if lr <= 0 or not 0 < lr_decay <= 1:
@@ -229,7 +235,9 @@ class OGMTask(L.LightningModule):
                 )
         if any(h.class_balance is not None for h in self.head_cfgs):
             if manifest is None:
-                raise ConfigError("class_balance needs the data set's class counts (use OGMDataModule)")
+                raise ConfigError(
+                    "class_balance needs the data set's class counts (use OGMDataModule)"
+                )
             self._setup_balance(manifest)
 
     def _setup_balance(self, manifest: Any) -> None:
@@ -239,7 +247,9 @@ class OGMTask(L.LightningModule):
                 continue
             where = f"model.heads[{i}] ({h.name}): class_balance"
             if not counts:
-                raise DataError(f"{manifest.path}: {where} needs class_counts.train, which the manifest lacks")
+                raise DataError(
+                    f"{manifest.path}: {where} needs class_counts.train, which the manifest lacks"
+                )
             sem = [c for c in h.channels if c in SEMANTIC_CLASSES]
             entry: dict[str, Tensor] = {}
             missing = [c for c in sem if c not in counts]
@@ -262,7 +272,9 @@ class OGMTask(L.LightningModule):
             self._balance[i] = entry
 
     # ------------------------------------------------------------------ rollout and loss
-    def forward(self, inputs: Tensor, *, targets: Tensor | None = None, sampling_mask: Tensor | None = None):
+    def forward(
+        self, inputs: Tensor, *, targets: Tensor | None = None, sampling_mask: Tensor | None = None
+    ):
         """Roll out: ``inputs (B, T, C_in, H, W)`` → ``(preds, logits)`` each ``(B, T − 1, C_target, H, W)``.
 
         Persistence reads ``targets`` (the observed frames of the predicted channels) instead.
@@ -288,7 +300,9 @@ class OGMTask(L.LightningModule):
         weight[:, :, k] = weight[:, :, k] * binary_cell_weights(target[:, :, k], pair)
         return weight
 
-    def compute_loss(self, preds: Tensor, logits: Tensor, target: Tensor) -> tuple[Tensor, dict[str, Tensor]]:
+    def compute_loss(
+        self, preds: Tensor, logits: Tensor, target: Tensor
+    ) -> tuple[Tensor, dict[str, Tensor]]:
         """Weighted sum of the heads' losses on the scored frames; returns ``(total, per-head)``."""
         first = 0 if self.loss_frames == "all" else self.context - 1
         total = preds.new_zeros(())
@@ -308,7 +322,11 @@ class OGMTask(L.LightningModule):
         mask = None
         if not self.observes_targets:
             mask = self.sampling.mask(
-                inputs.shape[0], inputs.shape[1], self.context, self.global_step, device=inputs.device
+                inputs.shape[0],
+                inputs.shape[1],
+                self.context,
+                self.global_step,
+                device=inputs.device,
             )
         preds, logits = self(inputs, targets=target, sampling_mask=mask)
         loss, parts = self.compute_loss(preds, logits, target[:, 1:])
@@ -394,7 +412,10 @@ class OGMTask(L.LightningModule):
     def predict_step(self, batch: tuple[Tensor, Tensor], batch_idx: int) -> dict[str, Tensor]:
         inputs, target = batch
         preds, _ = self(inputs, targets=target)
-        return {"preds": preds[:, self.context - 1 :].clamp(0, 1), "target": target[:, self.context :]}
+        return {
+            "preds": preds[:, self.context - 1 :].clamp(0, 1),
+            "target": target[:, self.context :],
+        }
 
     # ------------------------------------------------------------------ optimiser
     def configure_optimizers(self):

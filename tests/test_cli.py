@@ -95,12 +95,23 @@ def test_fit_then_test_then_predict(tiny_dataset: Path, tmp_path: Path) -> None:
         f"--data.root={tiny_dataset}",
         *TINY,
         "--trainer.max_epochs=2",
+        "--model.lr=1e-12",
         "--trainer.logger=false",
         f"--run_dir={rd}",
         cwd=tmp_path,
     )
     ckpts = sorted(p.name for p in (rd / "checkpoints").iterdir())
     assert "last.ckpt" in ckpts and any(c.startswith("best-") for c in ckpts), ckpts
+    # lr ~ 0 keeps val/loss flat, so the best checkpoint stays at epoch 0 while last.ckpt must
+    # still follow the final epoch (a monitored checkpoint alone would leave it stale)
+    import torch
+
+    best = next((rd / "checkpoints").glob("best-*.ckpt"))
+    steps = {
+        p.name: torch.load(p, map_location="cpu", weights_only=False)["global_step"]
+        for p in (best, rd / "checkpoints" / "last.ckpt")
+    }
+    assert steps["last.ckpt"] == 6 and steps[best.name] == 3, steps
     test_dir = tmp_path / "test"
     p = run(
         "test",
@@ -134,7 +145,9 @@ def test_print_config_and_links(tmp_path: Path) -> None:
     )
     # data.target_channels is a link target (derived from the heads), so it is not printed
     assert "target_channels:" not in p.stdout
-    assert "- vehicle" in p.stdout and "num_hidden" in p.stdout and "activation: softmax" in p.stdout
+    assert (
+        "- vehicle" in p.stdout and "num_hidden" in p.stdout and "activation: softmax" in p.stdout
+    )
 
 
 @pytest.mark.parametrize(

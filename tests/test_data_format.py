@@ -39,7 +39,12 @@ def _edit_manifest(root: Path, **changes) -> None:
 def test_generated_dataset_matches_manifest(tiny_dataset: Path) -> None:
     m = validate_dataset(tiny_dataset)
     assert m.channels == CHANNELS
-    assert {s: i.num_sequences for s, i in m.splits.items()} == {"train": 6, "val": 4, "test": 4, "test_long": 4}
+    assert {s: i.num_sequences for s, i in m.splits.items()} == {
+        "train": 6,
+        "val": 4,
+        "test": 4,
+        "test_long": 4,
+    }
     assert m.splits["test_long"].sequence_length == 20
     arr = open_split(m, "train")
     assert arr.dtype == np.uint8 and arr.shape == (6, 10, 7, 128, 128)
@@ -66,7 +71,12 @@ def test_generation_is_deterministic_and_independent_of_workers(tmp_path: Path) 
     b = generate_dataset(cfg, tmp_path / "b", workers=2, progress=False)
     for split in ("train", "val", "test", "test_long"):
         assert (a / f"{split}.npy").read_bytes() == (b / f"{split}.npy").read_bytes()
-    c = generate_dataset(SyntheticConfig(world="toy", train=3, val=3, test=3, test_long=1, seed=12), tmp_path / "c", workers=0, progress=False)
+    c = generate_dataset(
+        SyntheticConfig(world="toy", train=3, val=3, test=3, test_long=1, seed=12),
+        tmp_path / "c",
+        workers=0,
+        progress=False,
+    )
     assert (a / "train.npy").read_bytes() != (c / "train.npy").read_bytes()
 
 
@@ -74,13 +84,20 @@ def test_plan_scales_to_num_sequences() -> None:
     plan = plan_splits(SyntheticConfig(num_sequences=50).resolved())
     assert plan.num_recordings == 50
     full = plan_splits(SyntheticConfig().resolved())
-    assert {r[0]: r[4] for r in full.rows} == {"train": 300, "val": 40, "test": 100, "test_long": 100}
+    assert {r[0]: r[4] for r in full.rows} == {
+        "train": 300,
+        "val": 40,
+        "test": 100,
+        "test_long": 100,
+    }
 
 
 def test_interrupted_writer_leaves_nothing(tmp_path: Path) -> None:
     out = tmp_path / "half"
     with pytest.raises(RuntimeError, match="boom"):
-        with DatasetWriter(out, frame_interval=1.0, cell_size=0.3, generator={"name": "x"}, grid_shape=(4, 4)) as w:
+        with DatasetWriter(
+            out, frame_interval=1.0, cell_size=0.3, generator={"name": "x"}, grid_shape=(4, 4)
+        ) as w:
             w.create_split("train", 2, 3)
             w.write("train", 0, np.zeros((3, 7, 4, 4), np.uint8))
             raise RuntimeError("boom")
@@ -90,7 +107,9 @@ def test_interrupted_writer_leaves_nothing(tmp_path: Path) -> None:
 
 def test_writer_refuses_incomplete_split(tmp_path: Path) -> None:
     with pytest.raises(DataError, match="never written"):
-        with DatasetWriter(tmp_path / "d", frame_interval=1.0, cell_size=0.3, generator={}, grid_shape=(4, 4)) as w:
+        with DatasetWriter(
+            tmp_path / "d", frame_interval=1.0, cell_size=0.3, generator={}, grid_shape=(4, 4)
+        ) as w:
             w.create_split("train", 2, 3)
             w.write("train", 0, np.zeros((3, 7, 4, 4), np.uint8))
     assert not (tmp_path / "d").exists()
@@ -105,7 +124,10 @@ def test_writer_refuses_incomplete_split(tmp_path: Path) -> None:
         (lambda r: _edit_manifest(r, channels=["occupancy", "bogus"]), "unknown names"),
         (lambda r: (r / "val.npy").unlink(), "val.npy: missing"),
         (lambda r: _edit_manifest(r, grid_shape=[64, 64]), "disagrees"),
-        (lambda r: (r / "train.npy").write_bytes((r / "train.npy").read_bytes()[:5000]), "truncated"),
+        (
+            lambda r: (r / "train.npy").write_bytes((r / "train.npy").read_bytes()[:5000]),
+            "truncated",
+        ),
     ],
 )
 def test_validator_cases(tiny_dataset: Path, tmp_path: Path, corrupt, match: str) -> None:
@@ -133,14 +155,20 @@ def _poke(root: Path, split: str, index: tuple, value: int) -> None:
 def test_validator_values_out_of_range(tiny_dataset: Path, tmp_path: Path) -> None:
     root = _copy(tiny_dataset, tmp_path)
     _poke(root, "val", (2, 3, 0, 5, 6), 255)
-    with pytest.raises(DataError, match=r"outside \[0, 1\] at sequence 2, frame 3, channel 'occupancy', cell \(5, 6\)"):
+    with pytest.raises(
+        DataError,
+        match=r"outside \[0, 1\] at sequence 2, frame 3, channel 'occupancy', cell \(5, 6\)",
+    ):
         validate_dataset(root)
 
 
 def test_validator_semantic_not_one_hot(tiny_dataset: Path, tmp_path: Path) -> None:
     root = _copy(tiny_dataset, tmp_path)
     _poke(root, "train", (1, 0, 4, 7, 7), STORAGE_SCALE)  # a second class in one cell
-    with pytest.raises(DataError, match=r"not one-hot \(exactly one class per cell\) at sequence 1, frame 0, cell \(7, 7\)"):
+    with pytest.raises(
+        DataError,
+        match=r"not one-hot \(exactly one class per cell\) at sequence 1, frame 0, cell \(7, 7\)",
+    ):
         validate_dataset(root)
 
 
@@ -150,7 +178,9 @@ def test_validator_sequences_too_short(tiny_dataset: Path) -> None:
 
 
 def test_datamodule_batches(tiny_dataset: Path) -> None:
-    dm = OGMDataModule(root=str(tiny_dataset), batch_size=4, target_channels=["occupancy", "vehicle"])
+    dm = OGMDataModule(
+        root=str(tiny_dataset), batch_size=4, target_channels=["occupancy", "vehicle"]
+    )
     dm.setup("fit")
     x, y = next(iter(dm.train_dataloader()))
     assert x.shape == (4, 10, 1, 128, 128) and y.shape == (4, 10, 2, 128, 128)

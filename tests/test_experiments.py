@@ -29,14 +29,22 @@ def _fit(*args: str, tmp_path: Path) -> None:
     assert main(["fit", *args, *TINY, f"--run_dir={tmp_path / 'run'}"]) == 0
 
 
-@pytest.mark.parametrize("head_file", sorted((REPO / "configs" / "heads").glob("*.yaml")), ids=lambda p: p.stem)
-def test_every_head_config_trains(head_file: Path, tiny_evidential: Path, tmp_path: Path, monkeypatch) -> None:
+@pytest.mark.parametrize(
+    "head_file", sorted((REPO / "configs" / "heads").glob("*.yaml")), ids=lambda p: p.stem
+)
+def test_every_head_config_trains(
+    head_file: Path, tiny_evidential: Path, tmp_path: Path, monkeypatch
+) -> None:
     monkeypatch.chdir(REPO)
     _fit(f"--config={head_file}", f"--data.root={tiny_evidential}", tmp_path=tmp_path)
 
 
-@pytest.mark.parametrize("loss_file", sorted((REPO / "configs" / "loss").glob("*.yaml")), ids=lambda p: p.stem)
-def test_every_loss_config_trains(loss_file: Path, tiny_dataset: Path, tmp_path: Path, monkeypatch) -> None:
+@pytest.mark.parametrize(
+    "loss_file", sorted((REPO / "configs" / "loss").glob("*.yaml")), ids=lambda p: p.stem
+)
+def test_every_loss_config_trains(
+    loss_file: Path, tiny_dataset: Path, tmp_path: Path, monkeypatch
+) -> None:
     monkeypatch.chdir(REPO)
     act = "sigmoid" if loss_file.stem == "bce" else "identity"
     heads = f"[{{name: occupancy, channels: [occupancy], activation: {act}, loss: {loss_file}}}]"
@@ -47,7 +55,9 @@ EXPERIMENTS = sorted((REPO / "configs" / "experiment").glob("*/*.yaml"))
 
 
 @pytest.mark.parametrize("exp", EXPERIMENTS, ids=lambda p: f"{p.parent.name}/{p.stem}")
-def test_every_experiment_config_parses_and_trains(exp: Path, tiny_evidential: Path, tmp_path: Path, monkeypatch) -> None:
+def test_every_experiment_config_parses_and_trains(
+    exp: Path, tiny_evidential: Path, tmp_path: Path, monkeypatch
+) -> None:
     """study_gpu.yaml + one experiment file, shrunk to tiny settings by the later flags."""
     monkeypatch.chdir(REPO)
     _fit(

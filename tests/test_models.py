@@ -38,11 +38,19 @@ def test_causal_lstm_temporal_memory_matches_equations() -> None:
     ih, gh, fh, oh = cell.conv_h(h).chunk(4, 1)
     ic, gc, fc = cell.conv_c(c).chunk(3, 1)
     im, fm, mm = cell.conv_m(m).chunk(3, 1)
-    i, f, g = torch.sigmoid(ix + ih + ic), torch.sigmoid(fx + fh + fc + 1.0), torch.tanh(gx + gh + gc)
+    i, f, g = (
+        torch.sigmoid(ix + ih + ic),
+        torch.sigmoid(fx + fh + fc + 1.0),
+        torch.tanh(gx + gh + gc),
+    )
     expect_c = f * c + i * g
     torch.testing.assert_close(c_new, expect_c)
     ic2, gc2, fc2, _ = cell.conv_c2m(expect_c).chunk(4, 1)
-    ii, ff, gg = torch.sigmoid(ic2 + ix2 + im), torch.sigmoid(fc2 + fx2 + fm + 1.0), torch.tanh(gc2 + gx2)
+    ii, ff, gg = (
+        torch.sigmoid(ic2 + ix2 + im),
+        torch.sigmoid(fc2 + fx2 + fm + 1.0),
+        torch.tanh(gc2 + gx2),
+    )
     torch.testing.assert_close(m_new, ff * torch.tanh(mm) + ii * gg)
 
 
@@ -99,7 +107,9 @@ def test_sampling_mask_all_true_equals_teacher_forcing_inside_context() -> None:
     x = torch.rand(2, 6, 1, 8, 8)
     with torch.no_grad():
         # context = T-1: every input is ground truth, with or without a mask
-        torch.testing.assert_close(model(x, 5), model(x, 5, sampling_mask=torch.ones(2, 4, dtype=torch.bool)))
+        torch.testing.assert_close(
+            model(x, 5), model(x, 5, sampling_mask=torch.ones(2, 4, dtype=torch.bool))
+        )
 
 
 def test_gradient_flows_to_all_layers() -> None:

@@ -36,7 +36,13 @@ def test_loss_frames_all_vs_future() -> None:
 def test_heads_weights_and_bce_on_logits() -> None:
     heads = [
         HeadConfig(name="occ", channels=["occupancy"], loss="l2", weight=2.0),
-        HeadConfig(name="sem", channels=["vehicle", "pedestrian"], activation="sigmoid", loss="bce", weight=0.5),
+        HeadConfig(
+            name="sem",
+            channels=["vehicle", "pedestrian"],
+            activation="sigmoid",
+            loss="bce",
+            weight=0.5,
+        ),
     ]
     task = _task(heads)
     logits = torch.randn(2, 9, 3, 8, 8) * 4
@@ -52,8 +58,10 @@ def test_heads_weights_and_bce_on_logits() -> None:
 
 def test_class_balance_weights_semantic_channels_and_occupancy() -> None:
     counts = {
-        "vehicle": {"cells": 1000}, "pedestrian": {"cells": 10},
-        "occupied": {"cells": 100}, "free_space": {"cells": 900},
+        "vehicle": {"cells": 1000},
+        "pedestrian": {"cells": 10},
+        "occupied": {"cells": 100},
+        "free_space": {"cells": 900},
     }
     heads = [
         HeadConfig(name="occ", channels=["occupancy"], loss="l1", class_balance=0.99),
@@ -69,7 +77,9 @@ def test_class_balance_weights_semantic_channels_and_occupancy() -> None:
     torch.testing.assert_close(parts["sem"], expect_sem)
     w_occ, w_free = class_balanced_weights([100, 900], 0.99)
     cell_w = torch.where(target[:, :, :1] > 0.5, w_occ, w_free)
-    torch.testing.assert_close(parts["occ"], ((preds[:, :, :1] - target[:, :, :1]).abs() * cell_w).mean())
+    torch.testing.assert_close(
+        parts["occ"], ((preds[:, :, :1] - target[:, :, :1]).abs() * cell_w).mean()
+    )
     assert w_sem[1] > w_sem[0] and w_occ > w_free  # the rare class weighs more
 
 
@@ -101,7 +111,9 @@ def test_head_config_errors() -> None:
 
 
 def test_persistence_through_the_task_test_loop() -> None:
-    task = OGMTask(backbone=BackboneConfig(name="persistence"), heads=[HeadConfig()], test_horizons=[2])
+    task = OGMTask(
+        backbone=BackboneConfig(name="persistence"), heads=[HeadConfig()], test_horizons=[2]
+    )
     assert task.configure_optimizers() is None
     target = torch.rand(3, 8, 1, 16, 16)
     preds, _ = task(target[:, :, :1], targets=target)

@@ -38,7 +38,14 @@ class OGMSequenceDataset(Dataset):
     rather than receiving a pickled copy of the data.
     """
 
-    def __init__(self, manifest: Manifest, split: str, frames: int, input_idx: list[int], target_idx: list[int]):
+    def __init__(
+        self,
+        manifest: Manifest,
+        split: str,
+        frames: int,
+        input_idx: list[int],
+        target_idx: list[int],
+    ):
         self.manifest, self.split, self.frames = manifest, split, frames
         self.input_idx, self.target_idx = input_idx, target_idx
         self._n = manifest.splits[split].num_sequences
@@ -55,7 +62,9 @@ class OGMSequenceDataset(Dataset):
     def __getitem__(self, i: int) -> tuple[torch.Tensor, torch.Tensor]:
         if self._arr is None:
             self._arr = open_split(self.manifest, self.split)
-        seq = torch.from_numpy(np.array(self._arr[i, : self.frames]))  # copy: the memmap is read-only
+        seq = torch.from_numpy(
+            np.array(self._arr[i, : self.frames])
+        )  # copy: the memmap is read-only
         seq = seq.float().div_(STORAGE_SCALE)
         return seq[:, self.input_idx].contiguous(), seq[:, self.target_idx].contiguous()
 
@@ -129,7 +138,9 @@ class OGMDataModule(L.LightningDataModule):
         if self.validate not in ("full", "header"):
             raise ConfigError(f"data.validate must be 'full' or 'header', got {self.validate!r}")
         if self.root is not None and not Path(self.root).expanduser().exists():
-            raise DataError(f"data.root {self.root!r} does not exist (expected a data set directory)")
+            raise DataError(
+                f"data.root {self.root!r} does not exist (expected a data set directory)"
+            )
 
     # ------------------------------------------------------------------ locating the data set
     @property
@@ -167,10 +178,15 @@ class OGMDataModule(L.LightningDataModule):
         self.manifest = manifest
 
     def _check_channels(self, manifest: Manifest) -> None:
-        for role, names in (("input_channels", self.input_channels), ("target_channels", self.target_channels)):
+        for role, names in (
+            ("input_channels", self.input_channels),
+            ("target_channels", self.target_channels),
+        ):
             missing = [c for c in names if c not in manifest.channels]
             if missing:
-                raise DataError(f"{manifest.path}: data.{role} {missing} are not in the data set {list(manifest.channels)}")
+                raise DataError(
+                    f"{manifest.path}: data.{role} {missing} are not in the data set {list(manifest.channels)}"
+                )
             if not manifest.semantic_available:
                 sem = [c for c in names if c in SEMANTIC_CLASSES]
                 if sem:

@@ -52,7 +52,11 @@ class SplitInfo:
     file: str
 
     def to_json(self) -> dict[str, Any]:
-        return {"num_sequences": self.num_sequences, "sequence_length": self.sequence_length, "file": self.file}
+        return {
+            "num_sequences": self.num_sequences,
+            "sequence_length": self.sequence_length,
+            "file": self.file,
+        }
 
 
 @dataclass
@@ -112,7 +116,9 @@ def empty_counts(channels: Sequence[str]) -> dict[str, dict[str, int]]:
     return {n: {"samples": 0, "frames": 0, "cells": 0} for n in names}
 
 
-def count_classes(seq: np.ndarray, channels: Sequence[str], counts: dict[str, dict[str, int]]) -> None:
+def count_classes(
+    seq: np.ndarray, channels: Sequence[str], counts: dict[str, dict[str, int]]
+) -> None:
     """Add the class statistics of one stored sequence ``(T, C, H, W)`` uint8 to ``counts`` in place.
 
     A semantic class is present in a cell when its channel is > half scale; the occupancy
@@ -176,7 +182,9 @@ class DatasetWriter:
     ) -> None:
         self.out_dir = Path(out_dir)
         if self.out_dir.exists() and not overwrite:
-            raise DataError(f"{self.out_dir}: already exists; choose another --out or pass overwrite")
+            raise DataError(
+                f"{self.out_dir}: already exists; choose another --out or pass overwrite"
+            )
         self.channels = tuple(channels)
         self.grid_shape = (int(grid_shape[0]), int(grid_shape[1]))
         self.frame_interval = float(frame_interval)
@@ -193,7 +201,9 @@ class DatasetWriter:
 
     def __enter__(self) -> DatasetWriter:
         self.out_dir.parent.mkdir(parents=True, exist_ok=True)
-        self._tmp = Path(tempfile.mkdtemp(prefix=f".{self.out_dir.name}.tmp-", dir=self.out_dir.parent))
+        self._tmp = Path(
+            tempfile.mkdtemp(prefix=f".{self.out_dir.name}.tmp-", dir=self.out_dir.parent)
+        )
         return self
 
     def create_split(self, split: str, num_sequences: int, sequence_length: int) -> None:
@@ -206,7 +216,9 @@ class DatasetWriter:
             raise DataError(f"split {split!r}: needs at least one sequence of at least one frame")
         shape = (num_sequences, sequence_length, len(self.channels), *self.grid_shape)
         fname = f"{split}.npy"
-        self._arrays[split] = np.lib.format.open_memmap(self._tmp / fname, mode="w+", dtype=np.uint8, shape=shape)
+        self._arrays[split] = np.lib.format.open_memmap(
+            self._tmp / fname, mode="w+", dtype=np.uint8, shape=shape
+        )
         self._splits[split] = SplitInfo(num_sequences, sequence_length, fname)
         self._written[split] = np.zeros(num_sequences, dtype=bool)
         self._counts[split] = empty_counts(self.channels)
@@ -265,7 +277,9 @@ def _require(obj: Mapping[str, Any], key: str, typ: type | tuple[type, ...], whe
         raise DataError(f"{where}: missing field {key!r}")
     val = obj[key]
     if not isinstance(val, typ) or isinstance(val, bool) and typ is not bool:
-        raise DataError(f"{where}: field {key!r} should be {getattr(typ, '__name__', typ)}, got {val!r}")
+        raise DataError(
+            f"{where}: field {key!r} should be {getattr(typ, '__name__', typ)}, got {val!r}"
+        )
     return val
 
 
@@ -280,7 +294,9 @@ def load_manifest(root: str | os.PathLike) -> Manifest:
     if not root.exists():
         raise DataError(f"{root}: data set directory does not exist")
     if not root.is_dir():
-        raise DataError(f"{root}: is not a directory (expected a data set directory with {MANIFEST})")
+        raise DataError(
+            f"{root}: is not a directory (expected a data set directory with {MANIFEST})"
+        )
     path = root / MANIFEST
     if not path.is_file():
         raise DataError(f"{path}: missing; {root} is not an ogm_lightning data set")
@@ -292,11 +308,15 @@ def load_manifest(root: str | os.PathLike) -> Manifest:
         raise DataError(f"{path}: expected a JSON object at the top level")
     version = _require(raw, "format_version", int, str(path))
     if version != FORMAT_VERSION:
-        raise DataError(f"{path}: format_version {version} is not supported (expected {FORMAT_VERSION})")
+        raise DataError(
+            f"{path}: format_version {version} is not supported (expected {FORMAT_VERSION})"
+        )
     channels = tuple(_require(raw, "channels", list, str(path)))
     unknown = [c for c in channels if c not in CHANNELS]
     if unknown:
-        raise DataError(f"{path}: field 'channels' has unknown names {unknown}; valid: {list(CHANNELS)}")
+        raise DataError(
+            f"{path}: field 'channels' has unknown names {unknown}; valid: {list(CHANNELS)}"
+        )
     grid = _require(raw, "grid_shape", list, str(path))
     if len(grid) != 2 or not all(isinstance(g, int) and g > 0 for g in grid):
         raise DataError(f"{path}: field 'grid_shape' should be [H, W] positive ints, got {grid}")
@@ -358,12 +378,19 @@ def open_split(manifest: Manifest, split: str) -> np.ndarray:
     path = manifest.split_path(split)
     if not path.is_file():
         raise DataError(f"{path}: missing (listed in {manifest.path} for split {split!r})")
-    expected = (info.num_sequences, info.sequence_length, len(manifest.channels), *manifest.grid_shape)
+    expected = (
+        info.num_sequences,
+        info.sequence_length,
+        len(manifest.channels),
+        *manifest.grid_shape,
+    )
     try:
         arr = np.load(path, mmap_mode="r", allow_pickle=False)
     except ValueError as e:
         # numpy raises ValueError for truncated files ("cannot mmap" / "size mismatch")
-        raise DataError(f"{path}: cannot be memory-mapped, the file is truncated or corrupt ({e})") from None
+        raise DataError(
+            f"{path}: cannot be memory-mapped, the file is truncated or corrupt ({e})"
+        ) from None
     except OSError as e:
         raise DataError(f"{path}: not a .npy array ({e})") from None
     if arr.dtype != np.uint8:

@@ -135,7 +135,9 @@ def plan_splits(cfg: SyntheticConfig) -> _Plan:
         # Largest-remainder apportionment of the recordings to the splits.
         share = [r[3] * cfg.num_sequences / total for r in rows]
         recs = [max(1, math.floor(s)) for s in share]
-        order = sorted(range(len(rows)), key=lambda i: share[i] - math.floor(share[i]), reverse=True)
+        order = sorted(
+            range(len(rows)), key=lambda i: share[i] - math.floor(share[i]), reverse=True
+        )
         i = 0
         while sum(recs) < cfg.num_sequences:
             recs[order[i % len(rows)]] += 1
@@ -149,7 +151,9 @@ def plan_splits(cfg: SyntheticConfig) -> _Plan:
     return _Plan([tuple(r) for r in rows])  # type: ignore[misc]
 
 
-def _make_recording(args: tuple[str, dict[str, Any], np.random.SeedSequence, int, float, int, float]) -> np.ndarray:
+def _make_recording(
+    args: tuple[str, dict[str, Any], np.random.SeedSequence, int, float, int, float],
+) -> np.ndarray:
     world, params, seed_seq, frames, interval, grid, cell = args
     from ogm_lightning.data.worlds import build_world
 
@@ -184,7 +188,15 @@ def generate_dataset(
     assert cfg.frame_interval is not None and cfg.recording_frames is not None
     seeds = np.random.SeedSequence(cfg.seed).spawn(plan.num_recordings)
     jobs = [
-        (cfg.world, cfg.world_params, s, cfg.recording_frames, cfg.frame_interval, cfg.grid_size, cfg.cell_size)
+        (
+            cfg.world,
+            cfg.world_params,
+            s,
+            cfg.recording_frames,
+            cfg.frame_interval,
+            cfg.grid_size,
+            cfg.cell_size,
+        )
         for s in seeds
     ]
     # Which (split, first window index, windows to take, window length) each recording feeds.
@@ -217,7 +229,9 @@ def generate_dataset(
             for i, rec in enumerate(_run(jobs, workers)):
                 split, first, take, length = targets[i]
                 for w in range(take):
-                    writer.write(split, first + w, np.ascontiguousarray(rec[w * length : (w + 1) * length]))
+                    writer.write(
+                        split, first + w, np.ascontiguousarray(rec[w * length : (w + 1) * length])
+                    )
                 advance()
                 if on_progress is not None:
                     on_progress(i + 1, len(jobs))
@@ -254,8 +268,12 @@ class _progress:
         )
 
         self._bar = Progress(
-            TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TextColumn("ETA"),
-            TimeRemainingColumn(), transient=False,
+            TextColumn("{task.description}"),
+            BarColumn(),
+            MofNCompleteColumn(),
+            TextColumn("ETA"),
+            TimeRemainingColumn(),
+            transient=False,
         )
         self._bar.__enter__()
         task = self._bar.add_task(self.title, total=self.total)

@@ -82,7 +82,10 @@ def _check_values(manifest: Manifest, split: str, arr: np.ndarray) -> None:
             what = "semantic channels are marked absent in the manifest but hold values"
         if bad.any():
             n, t, y, x = np.argwhere(bad)[0]
-            vals = {manifest.channels[i]: round(int(chunk[n, t, i, y, x]) / STORAGE_SCALE, 3) for i in sem}
+            vals = {
+                manifest.channels[i]: round(int(chunk[n, t, i, y, x]) / STORAGE_SCALE, 3)
+                for i in sem
+            }
             raise DataError(
                 f"{path}: {what} at sequence {start + n}, frame {t}, cell ({y}, {x}): {vals}"
             )

@@ -41,11 +41,15 @@ class HeadSpec:
         if self.channels < 1:
             raise ConfigError(f"{where}: channels must be >= 1, got {self.channels}")
         if self.activation not in ACTIVATIONS:
-            raise ConfigError(f"{where}: unknown activation {self.activation!r}; valid: {', '.join(ACTIVATIONS)}")
+            raise ConfigError(
+                f"{where}: unknown activation {self.activation!r}; valid: {', '.join(ACTIVATIONS)}"
+            )
         if self.layers < 1 or self.hidden < 1:
             raise ConfigError(f"{where}: layers and hidden must be >= 1")
         if self.kernel_size < 1 or self.kernel_size % 2 == 0:
-            raise ConfigError(f"{where}: kernel_size must be odd and positive, got {self.kernel_size}")
+            raise ConfigError(
+                f"{where}: kernel_size must be odd and positive, got {self.kernel_size}"
+            )
 
 
 class OutputHead(nn.Module):
@@ -58,7 +62,10 @@ class OutputHead(nn.Module):
         mods: list[nn.Module] = []
         width = in_features
         for _ in range(spec.layers - 1):
-            mods += [nn.Conv2d(width, spec.hidden, spec.kernel_size, padding=spec.kernel_size // 2), nn.ReLU()]
+            mods += [
+                nn.Conv2d(width, spec.hidden, spec.kernel_size, padding=spec.kernel_size // 2),
+                nn.ReLU(),
+            ]
             width = spec.hidden
         mods.append(nn.Conv2d(width, spec.channels * patch_size**2, 1))
         self.net = nn.Sequential(*mods)

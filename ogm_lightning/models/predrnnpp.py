@@ -49,7 +49,9 @@ class PredRNNpp(nn.Module):
         super().__init__()
         num_hidden = list(num_hidden)
         if not num_hidden or any(n < 1 for n in num_hidden):
-            raise ConfigError(f"num_hidden must be a non-empty list of positive widths, got {num_hidden}")
+            raise ConfigError(
+                f"num_hidden must be a non-empty list of positive widths, got {num_hidden}"
+            )
         if filter_size < 1 or filter_size % 2 == 0:
             raise ConfigError(f"filter_size must be odd and positive, got {filter_size}")
         if patch_size < 1:
@@ -66,7 +68,9 @@ class PredRNNpp(nn.Module):
             )
         self.in_channels, self.out_channels = in_channels, out_channels
         self.num_hidden, self.patch_size = num_hidden, patch_size
-        self.register_buffer("feedback_index", torch.tensor(feedback, dtype=torch.long), persistent=False)
+        self.register_buffer(
+            "feedback_index", torch.tensor(feedback, dtype=torch.long), persistent=False
+        )
         frame_channels = in_channels * patch_size**2
         cells = []
         for k, width in enumerate(num_hidden):
@@ -107,9 +111,13 @@ class PredRNNpp(nn.Module):
             )
         b, t_total = frames.shape[:2]
         if t_total < 2 or not 1 <= context <= t_total - 1:
-            raise ShapeError(f"need T >= 2 frames and 1 <= context < T, got T={t_total}, context={context}")
+            raise ShapeError(
+                f"need T >= 2 frames and 1 <= context < T, got T={t_total}, context={context}"
+            )
         if sampling_mask is not None and tuple(sampling_mask.shape) != (b, t_total - 2):
-            raise ShapeError(f"sampling_mask must be ({b}, {t_total - 2}), got {tuple(sampling_mask.shape)}")
+            raise ShapeError(
+                f"sampling_mask must be ({b}, {t_total - 2}), got {tuple(sampling_mask.shape)}"
+            )
         p = self.patch_size
         h_grid, w_grid = frames.shape[-2:]
         if h_grid % p or w_grid % p:

@@ -40,7 +40,9 @@ class ScheduledSampling:
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
-            raise ConfigError(f"unknown scheduled sampling mode {self.mode!r}; valid: {', '.join(MODES)}")
+            raise ConfigError(
+                f"unknown scheduled sampling mode {self.mode!r}; valid: {', '.join(MODES)}"
+            )
         if not (0.0 <= self.end <= 1.0 and 0.0 <= self.start <= 1.0):
             raise ConfigError("scheduled sampling start and end must lie in [0, 1]")
         if self.decay_steps < 1 or self.reverse_alpha <= 0:

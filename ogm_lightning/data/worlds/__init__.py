@@ -39,7 +39,10 @@ class WorldFn(Protocol):
     ) -> np.ndarray: ...
 
 
-WORLDS: dict[str, WorldFn] = {"toy": generate_toy_sequence, "evidential": generate_evidential_sequence}
+WORLDS: dict[str, WorldFn] = {
+    "toy": generate_toy_sequence,
+    "evidential": generate_evidential_sequence,
+}
 """World name -> generator."""
 
 WORLD_PARAMS: dict[str, type] = {"toy": ToyWorldParams, "evidential": EvidentialWorldParams}
