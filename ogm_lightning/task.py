@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -82,6 +83,17 @@ def build_network(
         heads=[h.spec() for h in heads],
         feedback=[targets.index(c) for c in input_channels],
     )
+
+
+def _as_dataclass(cls: type, value: Any) -> Any:
+    """``value`` as an instance of the dataclass ``cls`` (from a mapping), or unchanged."""
+    if isinstance(value, dict):
+        fields = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(value) - fields)
+        if unknown:
+            raise ConfigError(f"{cls.__name__}: unknown fields {unknown}; valid: {sorted(fields)}")
+        return cls(**value)
+    return value
 
 
 _PIXEL_LOSSES = (L1Loss, L2Loss, L1L2Loss, SmoothL1Loss, BCELoss)
@@ -178,8 +190,11 @@ class OGMTask(L.LightningModule):
         ap_thresholds: int | None = 100,
     ) -> None:
         super().__init__()
-        self.backbone_cfg = backbone or BackboneConfig()
-        self.head_cfgs = list(heads) if heads is not None else default_heads()
+        # Checkpoints written by the CLI hold these as plain mappings: accept both forms.
+        self.backbone_cfg = _as_dataclass(BackboneConfig, backbone) or BackboneConfig()
+        self.head_cfgs = (
+            [_as_dataclass(HeadConfig, h) for h in heads] if heads is not None else default_heads()
+        )
         check_heads(self.head_cfgs)
         self.input_channels = list(input_channels or ["occupancy"])
         channel_indices(self.input_channels)
@@ -192,7 +207,7 @@ class OGMTask(L.LightningModule):
         if lr <= 0 or not 0 < lr_decay <= 1:
             raise ConfigError("model.lr must be > 0 and model.lr_decay in (0, 1]")
         self.context, self.horizon, self.loss_frames = context, horizon, loss_frames
-        self.sampling = sampling or ScheduledSampling()
+        self.sampling = _as_dataclass(ScheduledSampling, sampling) or ScheduledSampling()
         self.lr, self.lr_decay, self.weight_decay = lr, lr_decay, weight_decay
         self.test_horizons = sorted(test_horizons or [5, 15])
         self.test_baseline = test_baseline

@@ -112,6 +112,11 @@ def test_fit_then_test_then_predict(tiny_dataset: Path, tmp_path: Path) -> None:
         for p in (best, rd / "checkpoints" / "last.ckpt")
     }
     assert steps["last.ckpt"] == 6 and steps[best.name] == 3, steps
+    # the Python API reloads a CLI checkpoint (hyper-parameters stored as plain mappings)
+    from ogm_lightning import OGMTask
+
+    task = OGMTask.load_from_checkpoint(rd / "checkpoints" / "last.ckpt", map_location="cpu")
+    assert task.backbone_cfg.num_hidden == [4] and task.head_cfgs[0].channels == ["occupancy"]
     test_dir = tmp_path / "test"
     p = run(
         "test",
