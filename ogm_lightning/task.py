@@ -248,6 +248,11 @@ class OGMTask(L.LightningModule):
                     f"data.target_channels {dm.target_channels} differ from the heads' channels "
                     f"{self.target_channels}; leave data.target_channels unset (the CLI links it)"
                 )
+        if manifest is not None:
+            # e.g. an SSIM window larger than the grid: fail before the first training step
+            for loss_fn in self.losses:
+                for m in _modules_of(loss_fn):
+                    m.check_grid(*manifest.grid_shape)
         if any(h.class_balance is not None for h in self.head_cfgs):
             if manifest is None:
                 raise ConfigError(

@@ -166,6 +166,16 @@ def test_print_config_and_links(tmp_path: Path) -> None:
         (["--data.input_channels=[bogus]"], "unknown channel 'bogus'"),
         (["--model.heads=[{name: a, channels: [occupancy], loss: nope}]"], "unknown loss 'nope'"),
         (["--data.context=9", "--data.horizon=5"], "context + horizon needs 14"),
+        (
+            [
+                "--model.heads=[{name: occupancy, channels: [occupancy], loss: {name: ssim, window_size: 255}}]"
+            ],
+            "window_size 255 is larger than the 128x128 grid",
+        ),
+        (
+            ["--model.heads=[{name: occupancy, channels: [occupancy], weight: -1}]"],
+            "weight must be >= 0",
+        ),
     ],
 )
 def test_bad_input_gives_one_clear_message(
