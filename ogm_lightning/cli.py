@@ -143,7 +143,9 @@ class OGMCLI(LightningCLI):
 
 def run_cli(args: list[str] | None = None) -> OGMCLI:
     """Run the Lightning subcommands (``fit``, ``validate``, ``test``, ``predict``)."""
-    default_files = [str(DEFAULT_CONFIG)] if DEFAULT_CONFIG.is_file() else []
+    # configs/default.yaml of the working directory, else of the checkout the package runs from
+    found = [p for p in (Path.cwd() / "configs" / "default.yaml", DEFAULT_CONFIG) if p.is_file()]
+    default_files = [str(found[0])] if found else []
     os.environ.setdefault("WANDB_MODE", "offline")
     return OGMCLI(
         OGMTask,

@@ -12,6 +12,16 @@ import torch  # noqa: E402
 
 torch.set_num_threads(max(1, min(2, os.cpu_count() or 1)))
 
+# The smallest model the CLI accepts, shared by the CLI tests.
+TINY_MODEL = [
+    "--model.backbone.num_hidden=[4]",
+    "--model.backbone.filter_size=3",
+    "--model.backbone.patch_size=8",
+    "--data.batch_size=2",
+    "--trainer.accelerator=cpu",
+    "--trainer.enable_progress_bar=false",
+]
+
 
 @pytest.fixture(autouse=True)
 def _seed() -> None:

@@ -9,17 +9,11 @@ import sys
 from pathlib import Path
 
 import pytest
+from conftest import TINY_MODEL
 
 REPO = Path(__file__).resolve().parent.parent
 
-TINY = [
-    "--model.backbone.num_hidden=[4]",
-    "--model.backbone.filter_size=3",
-    "--model.backbone.patch_size=8",
-    "--data.batch_size=2",
-    "--trainer.accelerator=cpu",
-    "--trainer.enable_progress_bar=false",
-]
+TINY = TINY_MODEL
 
 
 def run(

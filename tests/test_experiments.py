@@ -9,17 +9,13 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+from conftest import TINY_MODEL
 
 from ogm_lightning.__main__ import main
 
 REPO = Path(__file__).resolve().parent.parent
 TINY = [
-    "--model.backbone.num_hidden=[4]",
-    "--model.backbone.filter_size=3",
-    "--model.backbone.patch_size=8",
-    "--data.batch_size=2",
-    "--trainer.accelerator=cpu",
-    "--trainer.enable_progress_bar=false",
+    *TINY_MODEL,
     "--trainer.logger=false",
     "--trainer.fast_dev_run=true",
 ]
