@@ -47,6 +47,7 @@ from ogm_lightning.data.evidential import (
 )
 from ogm_lightning.data.lidar import Lidar2D, LidarConfig, Shapes, discs, rectangles, walls
 from ogm_lightning.data.rrt import interpolate_path, rrt_star
+from ogm_lightning.data.worlds._params import coerce_ranges, param_error
 from ogm_lightning.errors import ConfigError
 
 __all__ = [
@@ -146,21 +147,14 @@ class EvidentialWorldParams:
 
     def __post_init__(self) -> None:
         def bad(name: str, expected: str) -> ConfigError:
-            return ConfigError(
-                f"evidential world parameter {name}={getattr(self, name)!r}: expected {expected}"
-            )
+            return param_error(self, "evidential", name, expected)
 
+        coerce_ranges(self, "evidential")
         for f in dataclasses.fields(self):
             v = getattr(self, f.name)
-            if isinstance(v, list):  # JSON / YAML give lists; keep the dataclass hashable
-                object.__setattr__(self, f.name, tuple(v))
-                v = tuple(v)
-            if f.type.startswith("tuple"):
-                if not (isinstance(v, tuple) and len(v) == 2 and 0 <= v[0] <= v[1]):
-                    raise bad(f.name, "a range (lo, hi) with 0 <= lo <= hi")
-                if f.type == "tuple[int, int]" and not all(float(x).is_integer() for x in v):
-                    raise bad(f.name, "an integer range (lo, hi)")
-            elif f.name.endswith("_prob") or f.name == "dropout":
+            if isinstance(f.default, tuple):
+                continue
+            if f.name.endswith("_prob") or f.name == "dropout":
                 if not 0.0 <= v <= 1.0:
                     raise bad(f.name, "a probability in [0, 1]")
             elif f.name.endswith("_rate") and v < 0:

@@ -38,6 +38,7 @@ import numpy as np
 from ogm_lightning.channels import CHANNEL_INDEX, CHANNELS, STORAGE_DTYPE, STORAGE_SCALE
 from ogm_lightning.data.raster import disc_mask, rect_mask, rect_masks
 from ogm_lightning.data.rrt import interpolate_path, rrt_star
+from ogm_lightning.data.worlds._params import coerce_ranges, param_error
 from ogm_lightning.errors import ConfigError
 
 __all__ = [
@@ -114,24 +115,9 @@ class ToyWorldParams:
 
     def __post_init__(self) -> None:
         def bad(name: str, expected: str) -> ConfigError:
-            return ConfigError(
-                f"toy world parameter {name}={getattr(self, name)!r}: expected {expected}"
-            )
+            return param_error(self, "toy", name, expected)
 
-        for f in dataclasses.fields(self):
-            v = getattr(self, f.name)
-            if isinstance(v, list):  # JSON / YAML give lists; keep the dataclass hashable
-                object.__setattr__(self, f.name, tuple(v))
-                v = tuple(v)
-            if isinstance(f.default, tuple):  # a (lo, hi) range field
-                try:
-                    ok = len(v) == 2 and 0 <= v[0] <= v[1]
-                except TypeError:
-                    ok = False
-                if not ok:
-                    raise bad(f.name, "a range (lo, hi) with 0 <= lo <= hi")
-                if isinstance(f.default[0], int) and not all(float(x).is_integer() for x in v):
-                    raise bad(f.name, "an integer range (lo, hi)")
+        coerce_ranges(self, "toy")
         if self.road_orientation not in _ORIENTATIONS:
             raise bad("road_orientation", f"one of {', '.join(_ORIENTATIONS)}")
         if self.after_arrival not in _AFTER_ARRIVAL:
