@@ -1,4 +1,5 @@
-"""Canonical channel order of a sample and the storage convention on disk.
+"""Data-model conventions: the canonical channel order of a sample, the storage convention on
+disk, the occupancy categories and the default ego footprint.
 
 A sample is ``(T, C, H, W)`` with the channels below; values are floats in [0, 1] once loaded.
 On disk the values are ``uint8`` holding ``round(value * STORAGE_SCALE)``; ``STORAGE_SCALE = 254``
@@ -24,6 +25,14 @@ SEMANTIC_CLASSES: tuple[str, ...] = CHANNELS[1:]
 OCCUPANCY = "occupancy"
 STORAGE_SCALE = 254
 STORAGE_DTYPE = "uint8"
+
+OCCUPANCY_THRESHOLDS: tuple[float, float] = (1.0 / 3.0, 2.0 / 3.0)
+"""Occupancy categories of the study: free ``p < 1/3``, unknown ``1/3 <= p < 2/3``, occupied
+``p >= 2/3``. The one definition that data statistics, validation and metrics all read."""
+
+DEFAULT_EGO_FOOTPRINT_M: tuple[float, float] = (4.6, 1.9)
+"""Ego vehicle ``(length, width)`` in metres, used when a data source does not state its own;
+worlds and importers write the footprint they used into the manifest."""
 
 CHANNEL_INDEX: dict[str, int] = {name: i for i, name in enumerate(CHANNELS)}
 
