@@ -25,7 +25,7 @@ from lightning.pytorch.utilities import rank_zero_warn
 from torch import Tensor
 
 from ogm_lightning import viz
-from ogm_lightning.channels import SEMANTIC_CLASSES
+from ogm_lightning.channels import DEFAULT_EGO_FOOTPRINT_M, SEMANTIC_CLASSES
 from ogm_lightning.errors import ConfigError
 
 EGO_MODES = ("auto", True, False)
@@ -146,8 +146,8 @@ def datamodule_of(trainer: L.Trainer, where: str) -> Any:
 
 
 def split_frames(dm: Any, split: str) -> int:
-    """Frames per sequence for ``split``: ``context + horizon`` for train/val, else ``context + test_horizon``."""
-    return int(dm.context) + int(dm.horizon if split in ("train", "val") else dm.test_horizon)
+    """Frames per sequence for ``split``: :meth:`OGMDataModule.split_frames` (one definition)."""
+    return int(dm.split_frames(split))
 
 
 def check_split(dm: Any, split: str, num_sequences: int | None, frames: int, where: str) -> int:
@@ -198,22 +198,23 @@ def semantic_indices(pl_module: L.LightningModule) -> tuple[list[int], list[str]
 
 
 def ego_for(manifest: Any, mode: bool | str) -> tuple[int, int, int, int] | None:
-    """The ego box to outline: ``False`` none; ``True`` always; ``"auto"`` none for worlds without an
-    ego vehicle (the toy world), the footprint of the world's parameters otherwise."""
+    """The ego box to outline, from the manifest's ``ego`` field only: ``False`` none; ``"auto"``
+    the manifest's footprint, none when the data hold no ego vehicle (``ego: null``); ``True``
+    always, the default footprint (:data:`~ogm_lightning.channels.DEFAULT_EGO_FOOTPRINT_M`) where
+    the manifest states none. Manifests written before the field existed read as the default."""
     if mode not in EGO_MODES:
         raise ConfigError(f"ego must be one of {EGO_MODES}, got {mode!r}")
     if mode is False:
         return None
-    gen = getattr(manifest, "generator", None) or {}
-    params = gen.get("params", {}) if isinstance(gen, dict) else {}
-    if mode == "auto" and isinstance(gen, dict) and gen.get("name") == "toy":
-        return None
-    length = float(params.get("ego_length", viz.EGO_FOOTPRINT_M[0]))
-    width = float(params.get("ego_width", viz.EGO_FOOTPRINT_M[1]))
+    ego = manifest.ego
+    if ego is None:
+        if mode == "auto":
+            return None
+        ego = DEFAULT_EGO_FOOTPRINT_M
     return viz.ego_box(
         tuple(manifest.grid_shape),
-        length_m=length,
-        width_m=width,
+        length_m=float(ego[0]),
+        width_m=float(ego[1]),
         cell_size=float(manifest.cell_size),
     )
 

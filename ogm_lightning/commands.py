@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from ogm_lightning.channels import DEFAULT_EGO_FOOTPRINT_M
 from ogm_lightning.errors import ConfigError
 
 
@@ -49,7 +50,27 @@ def _parser() -> argparse.ArgumentParser:
         default=None,
         help="split fractions of the recordings, e.g. train=0.8,val=0.1,test=0.1",
     )
-    common.add_argument("--seed", type=int, default=0, help="seed of the recording shuffle")
+    common.add_argument(
+        "--seed",
+        type=int,
+        default=0,
+        help="seed of the shuffle of recordings into splits (points/ogm: default 0; arrays: each "
+        "sequence is shuffled into a split by this seed, without --seed the splits are "
+        "contiguous blocks in array order)",
+    )
+    ego = common.add_mutually_exclusive_group()
+    ego.add_argument(
+        "--ego-footprint",
+        type=float,
+        nargs=2,
+        metavar=("LENGTH", "WIDTH"),
+        default=None,
+        help="ego vehicle length and width in metres, written to the manifest "
+        "(default: ogm_lightning.channels.DEFAULT_EGO_FOOTPRINT_M)",
+    )
+    ego.add_argument(
+        "--no-ego", action="store_true", help="the data hold no ego vehicle (manifest ego: null)"
+    )
     windows = argparse.ArgumentParser(add_help=False)
     windows.add_argument("--window", type=int, default=10, help="frames per train/val/test window")
     windows.add_argument("--long-window", type=int, default=20, help="frames per long-test window")
@@ -85,6 +106,7 @@ def _parser() -> argparse.ArgumentParser:
         "arrays", parents=[common], help="plain arrays (N, T, C, H, W) in .npy / .npz"
     )
     arr.add_argument("path", help=".npy or .npz file")
+    arr.set_defaults(seed=None)  # --seed: shuffle sequences into splits (else contiguous blocks)
     arr.add_argument("--channels", required=True, help="comma-separated channel names of axis C")
     arr.add_argument(
         "--scale", type=float, default=None, help="divide integer arrays by this (e.g. 255)"
@@ -145,6 +167,9 @@ def _import(args: argparse.Namespace) -> Path:
         "cell_size": args.cell_size,
         "fractions": _fractions(args.fractions),
         "overwrite": args.overwrite,
+        "ego_footprint": None
+        if args.no_ego
+        else tuple(args.ego_footprint or DEFAULT_EGO_FOOTPRINT_M),
     }
     if args.source == "arrays":
         return importers.import_arrays(
@@ -152,6 +177,7 @@ def _import(args: argparse.Namespace) -> Path:
             args.out,
             channels=[c.strip() for c in args.channels.split(",")],
             scale=args.scale,
+            seed=args.seed,
             **common,
         )
     lengths = {

@@ -212,11 +212,7 @@ def test_ego_marker_choice(toy_dataset: Path) -> None:
     assert C.ego_for(dm.manifest, "auto") is None  # the toy world has no ego vehicle
     assert C.ego_for(dm.manifest, False) is None
     assert C.ego_for(dm.manifest, True) == (29, 35, 25, 39)  # 4.6 m x 1.9 m at 1/3 m, 64 cells
-    ego_world = SimpleNamespace(
-        generator={"name": "evidential", "params": {"ego_length": 3.0, "ego_width": 1.0}},
-        grid_shape=(128, 128),
-        cell_size=0.5,
-    )
+    ego_world = SimpleNamespace(ego=(3.0, 1.0), grid_shape=(128, 128), cell_size=0.5)
     assert C.ego_for(ego_world, "auto") == (63, 65, 61, 67)
 
 

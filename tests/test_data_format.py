@@ -225,3 +225,119 @@ def test_datamodule_generates_default_set_into_cache(tmp_path: Path) -> None:
     dm2 = OGMDataModule(synthetic=syn, cache_dir=str(tmp_path), generation_workers=0)
     dm2.prepare_data()  # reused, not regenerated
     assert (dm2.dataset_dir / "train.npy").stat().st_mtime_ns == mtime
+
+
+# ------------------------------------------------------------------ ego footprint in the manifest
+
+
+def _box_by_definition(
+    shape: tuple[int, int], length: float, width: float, cell: float
+) -> tuple[int, int, int, int]:
+    """Half-open (row0, row1, col0, col1) of the cells whose centre lies within length/2 along the
+    columns and width/2 along the rows of the grid centre (brute force over every cell)."""
+    h, w = shape
+    rows = [r for r in range(h) if abs((r + 0.5 - h / 2) * cell) <= width / 2]
+    cols = [c for c in range(w) if abs((c + 0.5 - w / 2) * cell) <= length / 2]
+    return rows[0], rows[-1] + 1, cols[0], cols[-1] + 1
+
+
+def test_ego_round_trip_world_manifest_ego_for(tmp_path: Path) -> None:
+    from callbacks import _common as C
+
+    cfg = SyntheticConfig(
+        world="evidential", train=1, val=1, test=1, test_long=1, grid_size=32, seed=1,
+        recording_frames=20, world_params={"ego_length": 3.0, "ego_width": 1.4, "warmup_frames": 0},
+    )  # fmt: skip
+    root = generate_dataset(cfg, tmp_path / "ev", workers=1)
+    raw = json.loads((root / "manifest.json").read_text())
+    assert raw["ego"] == {"length_m": 3.0, "width_m": 1.4}
+    m = load_manifest(root)
+    assert m.ego == (3.0, 1.4)
+    expected = _box_by_definition((32, 32), 3.0, 1.4, 1 / 3)
+    assert C.ego_for(m, "auto") == expected == C.ego_for(m, True)
+    assert C.ego_for(m, False) is None
+    # The footprint painted into the grids is the one the manifest states: occupancy 1, vehicle.
+    r0, r1, c0, c1 = expected
+    train = open_split(m, "train")
+    assert (train[:, :, 0, r0:r1, c0:c1] == STORAGE_SCALE).all()
+    assert (train[:, :, CHANNELS.index("vehicle"), r0:r1, c0:c1] == STORAGE_SCALE).all()
+
+
+def test_ego_null_for_toy_and_default_for_old_manifests(tiny_dataset: Path, tmp_path: Path) -> None:
+    from callbacks import _common as C
+    from ogm_lightning.channels import DEFAULT_EGO_FOOTPRINT_M
+
+    m = load_manifest(tiny_dataset)  # the toy world: no ego vehicle
+    assert json.loads(m.path.read_text())["ego"] is None and m.ego is None
+    assert C.ego_for(m, "auto") is None
+    length, width = DEFAULT_EGO_FOOTPRINT_M
+    assert C.ego_for(m, True) == _box_by_definition(m.grid_shape, length, width, m.cell_size)
+    old = _copy(tiny_dataset, tmp_path)
+    raw = json.loads((old / "manifest.json").read_text())
+    del raw["ego"]
+    (old / "manifest.json").write_text(json.dumps(raw))
+    assert load_manifest(old).ego == DEFAULT_EGO_FOOTPRINT_M  # documented fallback
+    for bad in ({"length_m": 4.0}, {"length_m": -1.0, "width_m": 2.0}, [4.6, 1.9]):
+        _edit_manifest(old, ego=bad)
+        with pytest.raises(DataError, match="ego"):
+            load_manifest(old)
+
+
+def test_writer_rejects_bad_ego(tmp_path: Path) -> None:
+    for bad in ((0.0, 1.0), (4.0,), "big"):
+        with pytest.raises(ConfigError, match="ego_footprint"):
+            DatasetWriter(
+                tmp_path / "x", frame_interval=1.0, cell_size=1.0, generator={}, ego_footprint=bad
+            )
+
+
+# ------------------------------------------------------------------ leftovers of a killed run
+
+_KILLED_WRITER = """
+import sys, time
+import numpy as np
+from ogm_lightning.data import DatasetWriter
+with DatasetWriter(sys.argv[1], grid_shape=(8, 8), frame_interval=1.0, cell_size=1.0,
+                   generator={"name": "test"}) as w:
+    w.create_split("train", 2, 3)
+    w.write("train", 0, np.zeros((3, 7, 8, 8), np.uint8))
+    print("written", flush=True)
+    time.sleep(60)
+"""
+
+
+def test_rerun_after_sigkill_removes_the_leftover_temporary(tmp_path: Path) -> None:
+    import os
+    import signal
+    import subprocess
+    import sys
+
+    out = tmp_path / "data"
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])}
+    proc = subprocess.Popen(
+        [sys.executable, "-c", _KILLED_WRITER, str(out)], stdout=subprocess.PIPE, env=env, text=True
+    )
+    try:
+        assert proc.stdout is not None and proc.stdout.readline().strip() == "written"
+        live = list(tmp_path.glob(".data.tmp-*"))
+        assert len(live) == 1
+        # A second writer while the first is alive leaves its temporary alone.
+        from ogm_lightning.data.writer import remove_stale_temporaries
+
+        assert remove_stale_temporaries(out) == [] and live[0].is_dir()
+    finally:
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=30)
+    assert not out.exists() and live[0].is_dir()  # no half data set, but a leftover
+    foreign = tmp_path / ".other.tmp-keep"  # another output's temporary: not touched
+    foreign.mkdir()
+    with DatasetWriter(
+        out, grid_shape=(8, 8), frame_interval=1.0, cell_size=1.0, generator={"name": "test"}
+    ) as w:
+        w.create_split("train", 1, 2)
+        w.write("train", 0, np.zeros((2, 7, 8, 8), np.uint8))
+    assert not live[0].exists()
+    assert list(tmp_path.glob(".data.tmp-*")) == []
+    assert foreign.is_dir()
+    assert sorted(p.name for p in out.iterdir()) == ["manifest.json", "train.npy"]
+    validate_dataset(out, deep=False)  # zeros are no valid one-hot; the header is what counts

@@ -8,7 +8,7 @@ import h5py
 import numpy as np
 import pytest
 
-from ogm_lightning.channels import CHANNEL_INDEX, CHANNELS, STORAGE_SCALE
+from ogm_lightning.channels import CHANNEL_INDEX, CHANNELS, DEFAULT_EGO_FOOTPRINT_M, STORAGE_SCALE
 from ogm_lightning.data.evidential import fuse_sequence, to_storage
 from ogm_lightning.data.format import load_manifest, open_split
 from ogm_lightning.data.geometry import to_local
@@ -330,7 +330,7 @@ def test_arrays_bad_inputs(tmp_path: Path) -> None:
     z = _one_hot_sequences(rng, 5)
     z[1, 2, 3, 0, 0] = 0.5  # a soft label: not one-hot
     np.save(tmp_path / "hot.npy", z)
-    with pytest.raises(DataError, match=r"not one-hot at sequence 1, frame 2, cell \(0, 0\)"):
+    with pytest.raises(DataError, match=r"not one-hot.* at sequence 1, frame 2, cell \(0, 0\)"):
         import_arrays(tmp_path / "hot.npy", tmp_path / "o3", channels=list(CHANNELS), split="train")
     np.save(tmp_path / "int.npy", np.zeros((2, 2, 1, 4, 4), np.uint8))
     with pytest.raises(ConfigError, match="needs scale"):
@@ -366,3 +366,113 @@ def test_point_cloud_fusion_matches_frames_world(tmp_path: Path) -> None:
     )
     frame = open_split(m, "train")[0, -1]
     assert frame[CHANNEL_INDEX["static"]].sum() == STORAGE_SCALE  # exactly one static cell
+
+
+# ------------------------------------------------------------------ arrays: --seed shuffles splits
+
+
+def _indexed_sequences(n: int, t: int = 3, hw: int = 4) -> np.ndarray:
+    """uint8 occupancy-only sequences whose every value is the sequence's index (scale 254: stored
+    values equal the index), so the imported splits tell which source sequence went where."""
+    return np.broadcast_to(
+        np.arange(n, dtype=np.uint8)[:, None, None, None, None], (n, t, 1, hw, hw)
+    ).copy()
+
+
+def _split_indices(root: Path) -> dict[str, list[int]]:
+    m = load_manifest(root)
+    return {s: [int(v) for v in open_split(m, s)[:, 0, 0, 0, 0]] for s in m.splits}
+
+
+def test_arrays_seed_shuffles_sequences_into_splits(tmp_path: Path) -> None:
+    n = 20
+    np.save(tmp_path / "x.npy", _indexed_sequences(n))
+
+    def run(name: str, seed: int | None) -> dict[str, list[int]]:
+        kw = {"channels": ["occupancy"], "scale": STORAGE_SCALE, "seed": seed}
+        return _split_indices(import_arrays(tmp_path / "x.npy", tmp_path / name, **kw))
+
+    blocks = run("none", None)
+    assert blocks == {"train": list(range(16)), "val": [16, 17], "test": [18, 19]}  # 0.8/0.1/0.1
+    a, again, other = run("a", 5), run("a2", 5), run("b", 6)
+    assert a == again  # the same seed gives the same splits
+    assert a != other and a != blocks
+    # By definition: the split of sequence i is assign_splits' split of recording "i" for that seed.
+    expected = assign_splits([str(i) for i in range(n)], seed=5)
+    for split, idx in a.items():
+        assert idx == sorted(idx)  # array order kept inside a split
+        assert all(expected[str(i)] == split for i in idx)
+    assert sorted(i for idx in a.values() for i in idx) == list(range(n))  # each exactly once
+    assert load_manifest(tmp_path / "a").seed == 5 and load_manifest(tmp_path / "none").seed is None
+
+
+def test_arrays_seed_and_ego_through_the_cli(tmp_path: Path) -> None:
+    from ogm_lightning.commands import run_project_command
+
+    np.save(tmp_path / "x.npy", _indexed_sequences(20))
+    base = [
+        "prepare",
+        "arrays",
+        str(tmp_path / "x.npy"),
+        "--channels",
+        "occupancy",
+        "--scale",
+        "254",
+    ]
+    assert run_project_command([*base, "--out", str(tmp_path / "s"), "--seed", "5"]) == 0
+    api = import_arrays(
+        tmp_path / "x.npy", tmp_path / "api", channels=["occupancy"], scale=254, seed=5
+    )
+    assert _split_indices(tmp_path / "s") == _split_indices(api)
+    assert run_project_command([*base, "--out", str(tmp_path / "n")]) == 0
+    assert _split_indices(tmp_path / "n")["train"] == list(range(16))  # no --seed: blocks
+    assert load_manifest(tmp_path / "n").ego == DEFAULT_EGO_FOOTPRINT_M
+    assert (
+        run_project_command([*base, "--out", str(tmp_path / "e"), "--ego-footprint", "3", "1.5"])
+        == 0
+    )
+    assert load_manifest(tmp_path / "e").ego == (3.0, 1.5)
+    assert run_project_command([*base, "--out", str(tmp_path / "z"), "--no-ego"]) == 0
+    assert load_manifest(tmp_path / "z").ego is None
+
+
+def test_importers_write_the_ego_footprint(tmp_path: Path) -> None:
+    rng = np.random.default_rng(3)
+    src = tmp_path / "in"
+    src.mkdir()
+    _recording(src / "rec_a.npz", rng, 10)
+    out = import_point_clouds(
+        src, tmp_path / "p", split_of={"rec_a": "train"}, grid_size=32, ego_footprint=(3.0, 1.4)
+    )
+    m = load_manifest(out)
+    assert m.ego == (3.0, 1.4)
+    # The painted footprint is that box: cell centres within 1.5 m along x and 0.7 m along y.
+    c = (np.arange(32) + 0.5 - 16) / 3
+    rows, cols = np.flatnonzero(np.abs(c) <= 0.7), np.flatnonzero(np.abs(c) <= 1.5)
+    veh = open_split(m, "train")[0, :, CHANNEL_INDEX["vehicle"]]
+    assert (veh[:, rows[0] : rows[-1] + 1, cols[0] : cols[-1] + 1] == STORAGE_SCALE).all()
+    none = import_point_clouds(
+        src, tmp_path / "p0", split_of={"rec_a": "train"}, grid_size=32, ego_footprint=None
+    )
+    assert load_manifest(none).ego is None
+    np.save(
+        tmp_path / "g.npy",
+        _masses(rng, 12)[None].astype(np.float32)[:, :, :, :, :1].transpose(0, 1, 4, 2, 3),
+    )
+    assert load_manifest(
+        import_arrays(
+            tmp_path / "g.npy",
+            tmp_path / "a",
+            channels=["occupancy"],
+            split="train",
+            ego_footprint=(5.0, 2.0),
+        )
+    ).ego == (5.0, 2.0)
+    with pytest.raises(ConfigError, match="ego_footprint"):
+        import_arrays(
+            tmp_path / "g.npy",
+            tmp_path / "b",
+            channels=["occupancy"],
+            split="train",
+            ego_footprint=(5.0, 0.0),
+        )

@@ -8,9 +8,10 @@ from __future__ import annotations
 
 from typing import Any
 
-from ogm_lightning.data.format import SPLITS, DatasetWriter, Manifest, load_manifest, open_split
+from ogm_lightning.data.format import SPLITS, Manifest, load_manifest, open_split
 from ogm_lightning.data.generate import SyntheticConfig, generate_dataset
 from ogm_lightning.data.validate import validate_dataset
+from ogm_lightning.data.writer import DatasetWriter
 
 _LAZY = {"OGMDataModule", "OGMSequenceDataset", "default_cache_dir"}
 

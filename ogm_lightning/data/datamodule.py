@@ -156,21 +156,28 @@ class OGMDataModule(L.LightningDataModule):
         if self.root is None and not (self.dataset_dir / "manifest.json").exists():
             generate_dataset(self.synthetic, self.dataset_dir, workers=self.generation_workers)
 
-    def _frames(self, stage: str) -> int:
+    def stage_frames(self, stage: str) -> int:
+        """Frames per sequence a stage reads: ``context + horizon`` for ``fit`` / ``validate``,
+        ``context + test_horizon`` for ``test`` / ``predict``."""
         return self.context + (self.test_horizon if stage in ("test", "predict") else self.horizon)
+
+    def split_frames(self, split: str) -> int:
+        """Frames per sequence drawn from ``split`` outside a stage's own loader (e.g. by a
+        callback): the training length for ``train`` / ``val``, the test length for the others."""
+        return self.stage_frames("fit" if split in ("train", "val") else "test")
 
     def setup(self, stage: str | None = None) -> None:
         if self.root is None and not (self.dataset_dir / "manifest.json").exists():
             self.prepare_data()
         needs: dict[str, int] = {}
         if stage in (None, "fit"):
-            needs.update(train=self._frames("fit"), val=self._frames("fit"))
+            needs.update(train=self.stage_frames("fit"), val=self.stage_frames("fit"))
         if stage == "validate":
-            needs["val"] = self._frames("fit")
+            needs["val"] = self.stage_frames("fit")
         if stage in (None, "test"):
-            needs[self.test_split] = self._frames("test")
+            needs[self.test_split] = self.stage_frames("test")
         if stage in (None, "predict"):
-            needs[self.predict_split] = self._frames("predict")
+            needs[self.predict_split] = self.stage_frames("predict")
         manifest = validate_dataset(
             self.dataset_dir, splits=list(needs), min_length=needs, deep=self.validate == "full"
         )
@@ -221,13 +228,13 @@ class OGMDataModule(L.LightningDataModule):
         )
 
     def train_dataloader(self) -> DataLoader:
-        return self._loader("train", self._frames("fit"), shuffle=True)
+        return self._loader("train", self.stage_frames("fit"), shuffle=True)
 
     def val_dataloader(self) -> DataLoader:
-        return self._loader("val", self._frames("fit"), shuffle=False)
+        return self._loader("val", self.stage_frames("fit"), shuffle=False)
 
     def test_dataloader(self) -> DataLoader:
-        return self._loader(self.test_split, self._frames("test"), shuffle=False)
+        return self._loader(self.test_split, self.stage_frames("test"), shuffle=False)
 
     def predict_dataloader(self) -> DataLoader:
-        return self._loader(self.predict_split, self._frames("predict"), shuffle=False)
+        return self._loader(self.predict_split, self.stage_frames("predict"), shuffle=False)

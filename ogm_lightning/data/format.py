@@ -4,7 +4,8 @@ Layout::
 
     DIR/
       manifest.json       format version, channels, shape, frame interval, cell size, splits,
-                          generator (name + parameters), seed, per-split class counts
+                          generator (name + parameters), seed, ego footprint, per-split class
+                          counts
       train.npy           uint8 (N_train, T, C, H, W), value = stored / STORAGE_SCALE
       val.npy             ...
       test.npy
@@ -13,34 +14,41 @@ Layout::
 Arrays are plain ``.npy`` files so that they can be memory-mapped (``np.load(mmap_mode="r")``):
 several DataLoader workers share the page cache instead of copying the data set.
 
-A data set is written by :class:`DatasetWriter` into a temporary sibling directory and renamed into
-place only when every split is complete, so an interrupted generation never leaves a half data set.
+A data set is written by :class:`~ogm_lightning.data.writer.DatasetWriter` (re-exported here) into
+a temporary sibling directory and renamed into place only when every split is complete, so an
+interrupted generation never leaves a half data set.
+
+Ego footprint
+-------------
+``"ego": {"length_m": L, "width_m": W}`` is the ego vehicle's box in metres, centred on the grid's
+ego origin and aligned with its forward axis (cells: divide by ``cell_size``); ``"ego": null``
+says the data hold no ego vehicle (the toy world). Manifests written before the field existed
+load with :data:`~ogm_lightning.channels.DEFAULT_EGO_FOOTPRINT_M` (the footprint every source used
+then). Read it as :attr:`Manifest.ego`.
 """
 
 from __future__ import annotations
 
 import json
-import math
 import os
-import shutil
-import tempfile
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from ogm_lightning.channels import CHANNELS, SEMANTIC_CLASSES, STORAGE_DTYPE, STORAGE_SCALE
-from ogm_lightning.errors import DataError
+from ogm_lightning.channels import (
+    CHANNELS,
+    DEFAULT_EGO_FOOTPRINT_M,
+    STORAGE_DTYPE,
+    STORAGE_SCALE,
+)
+from ogm_lightning.errors import ConfigError, DataError
 
 FORMAT_VERSION = 1
 SPLITS: tuple[str, ...] = ("train", "val", "test", "test_long")
 MANIFEST = "manifest.json"
-
-# Occupancy categories used for the class counts of the occupancy channel (study's rounding).
-_FREE_BELOW = 1 / 3
-_OCCUPIED_FROM = 2 / 3
 
 
 @dataclass
@@ -65,7 +73,9 @@ class Manifest:
 
     ``class_counts[split][name]`` holds ``{"samples": int, "frames": int, "cells": int}`` for each
     semantic class and for the occupancy categories ``occupied`` / ``free_space`` /
-    ``unknown_space`` (by the thresholds 1/3 and 2/3 on the occupancy channel).
+    ``unknown_space`` (by :data:`~ogm_lightning.channels.OCCUPANCY_THRESHOLDS` on the occupancy
+    channel). ``ego`` is the ego footprint ``(length, width)`` in metres, or ``None`` when the data
+    hold no ego vehicle (module docstring).
     """
 
     root: Path
@@ -82,6 +92,7 @@ class Manifest:
     scale: int = STORAGE_SCALE
     dtype: str = STORAGE_DTYPE
     extra: dict[str, Any] = field(default_factory=dict)
+    ego: tuple[float, float] | None = DEFAULT_EGO_FOOTPRINT_M
 
     @property
     def path(self) -> Path:
@@ -103,173 +114,48 @@ class Manifest:
             "splits": {k: v.to_json() for k, v in self.splits.items()},
             "generator": self.generator,
             "seed": self.seed,
+            "ego": ego_to_json(self.ego),
             "class_counts": self.class_counts,
             **({"extra": self.extra} if self.extra else {}),
         }
 
 
-def empty_counts(channels: Sequence[str]) -> dict[str, dict[str, int]]:
-    """Zeroed class-count table for ``channels`` (semantic ones) plus the occupancy categories."""
-    names = [c for c in channels if c in SEMANTIC_CLASSES]
-    if "occupancy" in channels:
-        names += ["occupied", "free_space", "unknown_space"]
-    return {n: {"samples": 0, "frames": 0, "cells": 0} for n in names}
+def ego_to_json(ego: tuple[float, float] | None) -> dict[str, float] | None:
+    """The manifest's ``ego`` field of a footprint ``(length, width)`` metres (``None``: no ego)."""
+    return None if ego is None else {"length_m": float(ego[0]), "width_m": float(ego[1])}
 
 
-def count_classes(
-    seq: np.ndarray, channels: Sequence[str], counts: dict[str, dict[str, int]]
-) -> None:
-    """Add the class statistics of one stored sequence ``(T, C, H, W)`` uint8 to ``counts`` in place.
-
-    A semantic class is present in a cell when its channel is > half scale; the occupancy
-    categories use the thresholds 1/3 and 2/3 of the occupancy probability.
-    """
-    for ci, name in enumerate(channels):
-        if name in SEMANTIC_CLASSES:
-            _add(counts[name], seq[:, ci] > STORAGE_SCALE // 2)
-        elif name == "occupancy":
-            occ = seq[:, ci]
-            occupied = occ >= math.ceil(_OCCUPIED_FROM * STORAGE_SCALE)
-            free = occ < math.ceil(_FREE_BELOW * STORAGE_SCALE)
-            _add(counts["occupied"], occupied)
-            _add(counts["free_space"], free)
-            _add(counts["unknown_space"], ~(occupied | free))
+def check_ego(
+    ego: tuple[float, float] | None, where: str = "ego_footprint"
+) -> tuple[float, float] | None:
+    """``ego`` as a ``(length, width)`` pair of positive metres, or ``None``; ConfigError otherwise."""
+    if ego is None:
+        return None
+    try:
+        length, width = (float(v) for v in ego)
+    except (TypeError, ValueError):
+        raise ConfigError(
+            f"{where} must be (length, width) in metres or None, got {ego!r}"
+        ) from None
+    if not (length > 0 and width > 0):
+        raise ConfigError(f"{where} must be positive (length, width) metres, got {ego!r}")
+    return (length, width)
 
 
-def _add(entry: dict[str, int], mask: np.ndarray) -> None:
-    per_frame = mask.reshape(mask.shape[0], -1).sum(axis=1)
-    entry["cells"] += int(per_frame.sum())
-    entry["frames"] += int((per_frame > 0).sum())
-    entry["samples"] += int(per_frame.sum() > 0)
-
-
-class DatasetWriter:
-    """Stream sequences into a new data set directory, atomically.
-
-    Usage::
-
-        with DatasetWriter(out, grid_shape=(128, 128), frame_interval=1.0, cell_size=1/3,
-                           generator={"name": "toy", "params": {...}}, seed=0) as w:
-            w.create_split("train", num_sequences=300, sequence_length=10)
-            w.write("train", 0, seq)      # seq: uint8 (T, C, H, W)
-        # on normal exit the directory appears at ``out``; on an exception nothing is left behind
-
-    Args:
-        out_dir: final directory; must not exist unless ``overwrite``.
-        channels: channel names of the stored arrays (default: the canonical seven).
-        grid_shape: ``(H, W)`` of every grid.
-        frame_interval: seconds between frames.
-        cell_size: metres per cell.
-        generator: ``{"name": str, "params": dict}`` describing how the data were made.
-        seed: the seed used, or ``None``.
-        semantic_available: ``False`` for data sets whose semantic channels are absent (zeros).
-        overwrite: replace an existing directory at ``out_dir`` when complete.
-    """
-
-    def __init__(
-        self,
-        out_dir: str | os.PathLike,
-        *,
-        channels: Sequence[str] = CHANNELS,
-        grid_shape: tuple[int, int] = (128, 128),
-        frame_interval: float,
-        cell_size: float,
-        generator: Mapping[str, Any],
-        seed: int | None = None,
-        semantic_available: bool = True,
-        overwrite: bool = False,
-        extra: Mapping[str, Any] | None = None,
-    ) -> None:
-        self.out_dir = Path(out_dir)
-        if self.out_dir.exists() and not overwrite:
-            raise DataError(
-                f"{self.out_dir}: already exists; choose another --out or pass overwrite"
-            )
-        self.channels = tuple(channels)
-        self.grid_shape = (int(grid_shape[0]), int(grid_shape[1]))
-        self.frame_interval = float(frame_interval)
-        self.cell_size = float(cell_size)
-        self.generator = dict(generator)
-        self.seed = seed
-        self.semantic_available = semantic_available
-        self.extra = dict(extra or {})
-        self._tmp: Path | None = None
-        self._arrays: dict[str, np.memmap] = {}
-        self._splits: dict[str, SplitInfo] = {}
-        self._written: dict[str, np.ndarray] = {}
-        self._counts: dict[str, dict[str, dict[str, int]]] = {}
-
-    def __enter__(self) -> DatasetWriter:
-        self.out_dir.parent.mkdir(parents=True, exist_ok=True)
-        self._tmp = Path(
-            tempfile.mkdtemp(prefix=f".{self.out_dir.name}.tmp-", dir=self.out_dir.parent)
-        )
-        return self
-
-    def create_split(self, split: str, num_sequences: int, sequence_length: int) -> None:
-        """Allocate ``split`` as a memory-mapped array ``(num_sequences, sequence_length, C, H, W)``."""
-        if self._tmp is None:
-            raise RuntimeError("DatasetWriter must be used as a context manager")
-        if split not in SPLITS:
-            raise DataError(f"unknown split {split!r}; valid splits: {', '.join(SPLITS)}")
-        if num_sequences < 1 or sequence_length < 1:
-            raise DataError(f"split {split!r}: needs at least one sequence of at least one frame")
-        shape = (num_sequences, sequence_length, len(self.channels), *self.grid_shape)
-        fname = f"{split}.npy"
-        self._arrays[split] = np.lib.format.open_memmap(
-            self._tmp / fname, mode="w+", dtype=np.uint8, shape=shape
-        )
-        self._splits[split] = SplitInfo(num_sequences, sequence_length, fname)
-        self._written[split] = np.zeros(num_sequences, dtype=bool)
-        self._counts[split] = empty_counts(self.channels)
-
-    def write(self, split: str, index: int, seq: np.ndarray) -> None:
-        """Store one sequence ``(T, C, H, W)`` uint8 (values ≤ STORAGE_SCALE) at ``index`` of ``split``."""
-        arr = self._arrays[split]
-        if seq.shape != arr.shape[1:] or seq.dtype != np.uint8:
-            raise DataError(
-                f"split {split!r} index {index}: expected uint8 {arr.shape[1:]}, got {seq.dtype} {seq.shape}"
-            )
-        if self._written[split][index]:
-            raise DataError(f"split {split!r} index {index} written twice")
-        arr[index] = seq
-        self._written[split][index] = True
-        count_classes(seq, self.channels, self._counts[split])
-
-    def __exit__(self, exc_type, exc, tb) -> None:
-        assert self._tmp is not None
-        try:
-            if exc_type is not None:
-                return
-            for split, done in self._written.items():
-                if not done.all():
-                    missing = np.flatnonzero(~done)[:5].tolist()
-                    raise DataError(f"split {split!r}: sequences {missing}… were never written")
-            for arr in self._arrays.values():
-                arr.flush()
-            self._arrays.clear()
-            manifest = Manifest(
-                root=self.out_dir,
-                channels=self.channels,
-                grid_shape=self.grid_shape,
-                frame_interval=self.frame_interval,
-                cell_size=self.cell_size,
-                splits=self._splits,
-                generator=self.generator,
-                seed=self.seed,
-                class_counts=self._counts,
-                semantic_available=self.semantic_available,
-                extra=self.extra,
-            )
-            (self._tmp / MANIFEST).write_text(json.dumps(manifest.to_json(), indent=2))
-            if self.out_dir.exists():
-                shutil.rmtree(self.out_dir)
-            os.replace(self._tmp, self.out_dir)
-            self._tmp = None
-        finally:
-            self._arrays.clear()
-            if self._tmp is not None and self._tmp.exists():
-                shutil.rmtree(self._tmp, ignore_errors=True)
+def _ego_from_json(raw: Mapping[str, Any], path: Path) -> tuple[float, float] | None:
+    if "ego" not in raw:
+        return DEFAULT_EGO_FOOTPRINT_M  # written before the field existed (module docstring)
+    ego = raw["ego"]
+    if ego is None:
+        return None
+    if not isinstance(ego, dict):
+        raise DataError(f'{path}: field \'ego\' should be null or {{"length_m": L, "width_m": W}}')
+    where = f"{path}: ego"
+    length = float(_require(ego, "length_m", (int, float), where))
+    width = float(_require(ego, "width_m", (int, float), where))
+    if not (length > 0 and width > 0):
+        raise DataError(f"{where}: length_m and width_m must be > 0, got {length}, {width}")
+    return (length, width)
 
 
 def _require(obj: Mapping[str, Any], key: str, typ: type | tuple[type, ...], where: str) -> Any:
@@ -358,6 +244,7 @@ def load_manifest(root: str | os.PathLike) -> Manifest:
         semantic_available=bool(raw.get("semantic_available", True)),
         format_version=version,
         extra=raw.get("extra", {}),
+        ego=_ego_from_json(raw, path),
     )
 
 
@@ -401,3 +288,13 @@ def open_split(manifest: Manifest, split: str) -> np.ndarray:
             f"(expected (num_sequences, sequence_length, channels, H, W) = {expected})"
         )
     return arr
+
+
+def __getattr__(name: str) -> Any:
+    # The writer lives in data/writer.py; its names stay importable from here (the writer
+    # imports this module, so the re-export is lazy to avoid a cycle).
+    if name in ("DatasetWriter", "count_classes", "empty_counts"):
+        from ogm_lightning.data import writer
+
+        return getattr(writer, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -22,7 +22,8 @@ from typing import Any
 
 import numpy as np
 
-from ogm_lightning.data.format import SPLITS, DatasetWriter
+from ogm_lightning.data.format import SPLITS
+from ogm_lightning.data.writer import DatasetWriter
 from ogm_lightning.errors import ConfigError
 
 # Per-world defaults: seconds per frame and frames per recording.
@@ -206,7 +207,7 @@ def generate_dataset(
             take = min(per_rec, n - r * per_rec)
             targets.append((split, r * per_rec, take, length))
     workers = min(os.cpu_count() or 1, 8) if workers is None else workers
-    from ogm_lightning.data.worlds import world_params
+    from ogm_lightning.data.worlds import WORLD_PARAMS, world_params
 
     generator = {
         "name": cfg.world,
@@ -222,6 +223,7 @@ def generate_dataset(
         generator=generator,
         seed=cfg.seed,
         overwrite=overwrite,
+        ego_footprint=WORLD_PARAMS[cfg.world](**cfg.world_params).ego_footprint(),
     ) as writer:
         for split, _per, length, _recs, n in plan.rows:
             writer.create_split(split, n, length)

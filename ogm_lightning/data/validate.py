@@ -56,36 +56,59 @@ def validate_dataset(
 
 
 def _check_values(manifest: Manifest, split: str, arr: np.ndarray) -> None:
-    path = manifest.split_path(split)
-    sem = [i for i, c in enumerate(manifest.channels) if c in SEMANTIC_CLASSES]
     per_seq = max(1, int(np.prod(arr.shape[1:])))
     step = max(1, _CHUNK_BYTES // per_seq)
     for start in range(0, arr.shape[0], step):
-        chunk = np.asarray(arr[start : start + step])
-        over = chunk > STORAGE_SCALE
-        if over.any():
-            n, t, c, y, x = np.argwhere(over)[0]
-            raise DataError(
-                f"{path}: value {chunk[n, t, c, y, x] / STORAGE_SCALE:.3f} outside [0, 1] at "
-                f"sequence {start + n}, frame {t}, channel {manifest.channels[c]!r}, cell ({y}, {x})"
-            )
-        if not sem:
-            continue
-        s = chunk[:, :, sem]
-        if manifest.semantic_available:
-            bad = ((s != 0) & (s != STORAGE_SCALE)).any(axis=2) | (
-                (s == STORAGE_SCALE).sum(axis=2, dtype=np.int16) != 1
-            )
-            what = "semantic channels are not one-hot (exactly one class per cell)"
-        else:
-            bad = (s != 0).any(axis=2)
-            what = "semantic channels are marked absent in the manifest but hold values"
-        if bad.any():
-            n, t, y, x = np.argwhere(bad)[0]
-            vals = {
-                manifest.channels[i]: round(int(chunk[n, t, i, y, x]) / STORAGE_SCALE, 3)
-                for i in sem
-            }
-            raise DataError(
-                f"{path}: {what} at sequence {start + n}, frame {t}, cell ({y}, {x}): {vals}"
-            )
+        check_stored_values(
+            np.asarray(arr[start : start + step]),
+            manifest.channels,
+            semantic_available=manifest.semantic_available,
+            where=str(manifest.split_path(split)),
+            first_index=start,
+        )
+
+
+def check_stored_values(
+    chunk: np.ndarray,
+    channels: Sequence[str],
+    *,
+    semantic_available: bool,
+    where: str,
+    first_index: int = 0,
+) -> None:
+    """Check stored sequences ``(n, T, C, H, W)`` uint8: values ``<= STORAGE_SCALE``; the semantic
+    channels one-hot (exactly one class at full scale per cell) or, when ``semantic_available`` is
+    ``False``, all zero.
+
+    The one value check of the project: :func:`validate_dataset` runs it over a data set's chunks
+    and the importers over each sequence before it is written.
+
+    Raises:
+        DataError: naming ``where``, the sequence (``first_index`` + position in ``chunk``), frame,
+            channel and cell of the first bad value.
+    """
+    over = chunk > STORAGE_SCALE
+    if over.any():
+        n, t, c, y, x = np.argwhere(over)[0]
+        raise DataError(
+            f"{where}: value {chunk[n, t, c, y, x] / STORAGE_SCALE:.3f} outside [0, 1] at "
+            f"sequence {first_index + n}, frame {t}, channel {channels[c]!r}, cell ({y}, {x})"
+        )
+    sem = [i for i, c in enumerate(channels) if c in SEMANTIC_CLASSES]
+    if not sem:
+        return
+    s = chunk[:, :, sem]
+    if semantic_available:
+        bad = ((s != 0) & (s != STORAGE_SCALE)).any(axis=2) | (
+            (s == STORAGE_SCALE).sum(axis=2, dtype=np.int16) != 1
+        )
+        what = "semantic channels are not one-hot (exactly one class per cell)"
+    else:
+        bad = (s != 0).any(axis=2)
+        what = "semantic channels are marked absent in the manifest but hold values"
+    if bad.any():
+        n, t, y, x = np.argwhere(bad)[0]
+        vals = {channels[i]: round(int(chunk[n, t, i, y, x]) / STORAGE_SCALE, 3) for i in sem}
+        raise DataError(
+            f"{where}: {what} at sequence {first_index + n}, frame {t}, cell ({y}, {x}): {vals}"
+        )

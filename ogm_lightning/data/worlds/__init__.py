@@ -6,8 +6,10 @@ Every world is a function with the signature of :class:`WorldFn`::
         -> uint8 array (num_frames, 7, grid_size, grid_size)
 
 in the channel order of :data:`ogm_lightning.channels.CHANNELS`, values ``round(v * 254)``;
-``params`` are the fields of the world's parameter dataclass. A new world adds its function to
-:data:`WORLDS` and its parameter dataclass to :data:`WORLD_PARAMS`.
+``params`` are the fields of the world's parameter dataclass, whose method ``ego_footprint()``
+returns the ego vehicle's ``(length, width)`` in metres, or ``None`` for a world without one (it
+goes into the manifest's ``ego`` field). A new world adds its function to :data:`WORLDS` and its
+parameter dataclass to :data:`WORLD_PARAMS`.
 """
 
 from __future__ import annotations

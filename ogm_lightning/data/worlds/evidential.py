@@ -36,7 +36,7 @@ from typing import Any
 
 import numpy as np
 
-from ogm_lightning.channels import CHANNELS
+from ogm_lightning.channels import CHANNELS, DEFAULT_EGO_FOOTPRINT_M
 from ogm_lightning.data.evidential import (
     CYCLIST,
     PEDESTRIAN,
@@ -141,8 +141,8 @@ class EvidentialWorldParams:
     discount_factor: float = 0.9
     resample: str = "nearest"
     warmup_frames: int = 5
-    ego_length: float = 4.6
-    ego_width: float = 1.9
+    ego_length: float = DEFAULT_EGO_FOOTPRINT_M[0]
+    ego_width: float = DEFAULT_EGO_FOOTPRINT_M[1]
     rrt_max_iter: int = 150
 
     def __post_init__(self) -> None:
@@ -179,6 +179,10 @@ class EvidentialWorldParams:
         if self.ego_length <= 0 or self.ego_width <= 0:
             raise ConfigError("ego_length and ego_width must be > 0")
         LidarConfig(self.angular_resolution_deg, self.max_range, self.range_noise_std, self.dropout)
+
+    def ego_footprint(self) -> tuple[float, float]:
+        """The ego vehicle's ``(length, width)`` in metres (written to the manifest's ``ego``)."""
+        return (float(self.ego_length), float(self.ego_width))
 
 
 # ------------------------------------------------------------------------------------------------
@@ -729,7 +733,7 @@ def generate_evidential_sequence(
         free_mass=p.free_mass,
         max_range=p.max_range,
         resample=p.resample,  # type: ignore[arg-type]
-        ego_footprint=(p.ego_length, p.ego_width),
+        ego_footprint=p.ego_footprint(),
     )
     out = np.empty((int(num_frames), len(CHANNELS), n, n), dtype=np.uint8)
     for k in range(steps):

@@ -166,6 +166,10 @@ class ToyWorldParams:
         """Smallest lane offset at which a walker on the lane keeps clear of the curb strip."""
         return self.curb_strip + self.clearance + self.pedestrian_size[1] / 2 + 0.5  # 0.5: snapping
 
+    def ego_footprint(self) -> None:
+        """The toy world has no ego vehicle: the manifest's ``ego`` is ``null``."""
+        return None
+
 
 @dataclass
 class ToyScene:
