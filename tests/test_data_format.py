@@ -341,3 +341,61 @@ def test_rerun_after_sigkill_removes_the_leftover_temporary(tmp_path: Path) -> N
     assert foreign.is_dir()
     assert sorted(p.name for p in out.iterdir()) == ["manifest.json", "train.npy"]
     validate_dataset(out, deep=False)  # zeros are no valid one-hot; the header is what counts
+
+
+# ------------------------------------------------------------------ reading rows without a memory map
+
+
+def test_npy_rows_match_np_load(tmp_path: Path) -> None:
+    from ogm_lightning.data.format import NpyRows
+
+    rng = np.random.default_rng(0)
+    for dtype in (np.uint8, np.float32, np.int16):
+        x = rng.integers(0, 100, (7, 3, 2, 5)).astype(dtype)
+        np.save(tmp_path / "x.npy", x)
+        rows = NpyRows(tmp_path / "x.npy")
+        assert rows.shape == x.shape and rows.dtype == x.dtype and len(rows) == 7
+        for i in (0, 3, 6, -1):
+            np.testing.assert_array_equal(rows[i], x[i])
+        for a, b in ((0, 7), (2, 5), (5, 100), (4, 4)):
+            np.testing.assert_array_equal(rows[a:b], x[a:b])
+    with pytest.raises(IndexError):
+        rows[7]
+    np.save(tmp_path / "f.npy", np.asfortranarray(x))
+    with pytest.raises(DataError, match="C-order"):
+        NpyRows(tmp_path / "f.npy")
+    raw = (tmp_path / "x.npy").read_bytes()
+    (tmp_path / "t.npy").write_bytes(raw[:-10])
+    with pytest.raises(DataError, match="truncated"):
+        NpyRows(tmp_path / "t.npy")
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not Path("/proc/self/status").exists(), reason="needs Linux /proc")
+def test_import_arrays_memory_is_flat_in_the_number_of_sequences(tmp_path: Path) -> None:
+    """Peak RSS of importing 50 and 500 random 20-frame 64x64 sequences (a subprocess each) differs
+    by far less than the 500-sequence data (41 MB in, 41 MB out)."""
+    import os
+    import subprocess
+    import sys
+
+    # VmHWM is the peak RSS of this process image (ru_maxrss would include the forked pytest).
+    code = (
+        "import sys\n"
+        "from ogm_lightning.data.importers import import_arrays\n"
+        "import_arrays(sys.argv[1], sys.argv[2], channels=['occupancy'], scale=255)\n"
+        "print([l for l in open('/proc/self/status') if l.startswith('VmHWM')][0].split()[1])\n"
+    )
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])}
+    rng = np.random.default_rng(0)
+    peaks = {}
+    for n in (50, 500):
+        src = tmp_path / f"in{n}.npy"
+        np.save(src, rng.integers(0, 256, (n, 20, 1, 64, 64), dtype=np.uint8))
+        out = subprocess.run(
+            [sys.executable, "-c", code, str(src), str(tmp_path / f"out{n}")],
+            env=env, capture_output=True, text=True, check=True,
+        )  # fmt: skip
+        peaks[n] = int(out.stdout.split()[-1]) / 1024  # MiB (reported in KiB)
+        assert validate_dataset(tmp_path / f"out{n}").splits["train"].num_sequences == n * 8 // 10
+    assert peaks[500] - peaks[50] < 10, peaks

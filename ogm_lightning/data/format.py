@@ -248,6 +248,73 @@ def load_manifest(root: str | os.PathLike) -> Manifest:
     )
 
 
+class NpyRows:
+    """Read-only rows of a ``.npy`` array, read with ``pread`` instead of a memory map.
+
+    A long scan over a memory-mapped file keeps every page it touched resident in the process
+    (its RSS grows to the file's size); reading rows into fresh buffers keeps memory bounded by
+    the rows asked for. Only C-order arrays without objects are supported (``np.save`` writes
+    those); index with an int (one row) or a step-1 slice (consecutive rows).
+
+    Raises:
+        DataError: not a ``.npy`` file, or a Fortran-order / object array.
+    """
+
+    def __init__(self, path: str | os.PathLike) -> None:
+        self.path = Path(path)
+        try:
+            with open(self.path, "rb") as f:
+                version = np.lib.format.read_magic(f)
+                read = (
+                    np.lib.format.read_array_header_1_0
+                    if version == (1, 0)
+                    else np.lib.format.read_array_header_2_0
+                )
+                shape, fortran, dtype = read(f)
+                self.offset = f.tell()
+        except (OSError, ValueError) as e:
+            raise DataError(f"{self.path}: cannot be read as .npy ({e})") from None
+        if fortran or dtype.hasobject:
+            raise DataError(
+                f"{self.path}: expected a C-order numeric .npy array (np.save writes one)"
+            )
+        self.shape: tuple[int, ...] = tuple(int(v) for v in shape)
+        self.dtype = np.dtype(dtype)
+        self.ndim = len(self.shape)
+        self._row = int(np.prod(self.shape[1:], dtype=np.int64)) if self.ndim else 1
+        expected = self.offset + self._row * self.dtype.itemsize * (
+            self.shape[0] if self.ndim else 1
+        )
+        if self.path.stat().st_size < expected:
+            raise DataError(
+                f"{self.path}: truncated ({self.path.stat().st_size} < {expected} bytes)"
+            )
+
+    def __len__(self) -> int:
+        return self.shape[0]
+
+    def __getitem__(self, key: int | slice) -> np.ndarray:
+        if isinstance(key, slice):
+            start, stop, step = key.indices(len(self))
+            if step != 1:
+                raise IndexError("NpyRows supports step-1 slices only")
+            n, shape = max(0, stop - start), (max(0, stop - start), *self.shape[1:])
+        else:
+            start = int(key) + (len(self) if int(key) < 0 else 0)
+            if not 0 <= start < len(self):
+                raise IndexError(f"row {key} out of range for {len(self)} rows")
+            n, shape = 1, self.shape[1:]
+        size = n * self._row * self.dtype.itemsize
+        pos = self.offset + start * self._row * self.dtype.itemsize
+        buf = bytearray(size)
+        with open(self.path, "rb", buffering=0) as f:
+            f.seek(pos)
+            got = f.readinto(buf)
+        if got != size:
+            raise DataError(f"{self.path}: truncated at row {start}")
+        return np.frombuffer(buf, dtype=self.dtype).reshape(shape)
+
+
 def open_split(manifest: Manifest, split: str) -> np.ndarray:
     """Memory-map ``split`` read-only and check its header against the manifest.
 

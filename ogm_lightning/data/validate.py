@@ -13,7 +13,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from ogm_lightning.channels import SEMANTIC_CLASSES, STORAGE_SCALE
-from ogm_lightning.data.format import Manifest, load_manifest, open_split
+from ogm_lightning.data.format import Manifest, NpyRows, load_manifest, open_split
 from ogm_lightning.errors import DataError
 
 # Roughly 64 MiB of uint8 per chunk.
@@ -58,9 +58,10 @@ def validate_dataset(
 def _check_values(manifest: Manifest, split: str, arr: np.ndarray) -> None:
     per_seq = max(1, int(np.prod(arr.shape[1:])))
     step = max(1, _CHUNK_BYTES // per_seq)
+    rows = NpyRows(manifest.split_path(split))  # read, not mapped: memory stays one chunk
     for start in range(0, arr.shape[0], step):
         check_stored_values(
-            np.asarray(arr[start : start + step]),
+            rows[start : start + step],
             manifest.channels,
             semantic_available=manifest.semantic_available,
             where=str(manifest.split_path(split)),

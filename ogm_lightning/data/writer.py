@@ -135,7 +135,7 @@ class DatasetWriter:
         self.extra = dict(extra or {})
         self.ego = check_ego(ego_footprint)
         self._tmp: Path | None = None
-        self._arrays: dict[str, np.memmap] = {}
+        self._arrays: dict[str, _SplitFile] = {}
         self._splits: dict[str, SplitInfo] = {}
         self._written: dict[str, np.ndarray] = {}
         self._counts: dict[str, dict[str, dict[str, int]]] = {}
@@ -152,7 +152,7 @@ class DatasetWriter:
         return self
 
     def create_split(self, split: str, num_sequences: int, sequence_length: int) -> None:
-        """Allocate ``split`` as a memory-mapped array ``(num_sequences, sequence_length, C, H, W)``."""
+        """Allocate ``split`` as an array ``(num_sequences, sequence_length, C, H, W)`` on disk."""
         if self._tmp is None:
             raise RuntimeError("DatasetWriter must be used as a context manager")
         if split not in SPLITS:
@@ -161,9 +161,7 @@ class DatasetWriter:
             raise DataError(f"split {split!r}: needs at least one sequence of at least one frame")
         shape = (num_sequences, sequence_length, len(self.channels), *self.grid_shape)
         fname = f"{split}.npy"
-        self._arrays[split] = np.lib.format.open_memmap(
-            self._tmp / fname, mode="w+", dtype=np.uint8, shape=shape
-        )
+        self._arrays[split] = _SplitFile(self._tmp / fname, shape)
         self._splits[split] = SplitInfo(num_sequences, sequence_length, fname)
         self._written[split] = np.zeros(num_sequences, dtype=bool)
         self._counts[split] = empty_counts(self.channels)
@@ -177,7 +175,7 @@ class DatasetWriter:
             )
         if self._written[split][index]:
             raise DataError(f"split {split!r} index {index} written twice")
-        arr[index] = seq
+        arr.write(index, seq)
         self._written[split][index] = True
         count_classes(seq, self.channels, self._counts[split])
 
@@ -191,7 +189,7 @@ class DatasetWriter:
                     missing = np.flatnonzero(~done)[:5].tolist()
                     raise DataError(f"split {split!r}: sequences {missing}… were never written")
             for arr in self._arrays.values():
-                arr.flush()
+                arr.close(sync=True)
             self._arrays.clear()
             manifest = Manifest(
                 root=self.out_dir,
@@ -214,9 +212,35 @@ class DatasetWriter:
             os.replace(self._tmp, self.out_dir)
             self._tmp = None
         finally:
+            for arr in self._arrays.values():
+                arr.close(sync=False)
             self._arrays.clear()
             if self._tmp is not None and self._tmp.exists():
                 shutil.rmtree(self._tmp, ignore_errors=True)
+
+
+class _SplitFile:
+    """A ``.npy`` file of shape ``shape`` uint8 written one sequence at a time with ``pwrite``
+    (not a memory map, whose dirty pages would stay resident: memory stays one sequence)."""
+
+    def __init__(self, path: Path, shape: tuple[int, ...]) -> None:
+        header = np.lib.format.open_memmap(path, mode="w+", dtype=np.uint8, shape=shape)
+        self.offset, self.shape = int(header.offset), shape
+        del header  # the file now has its header and full (sparse) size
+        self._fd: int | None = os.open(path, os.O_RDWR)
+        self._seq = int(np.prod(shape[1:]))
+
+    def write(self, index: int, seq: np.ndarray) -> None:
+        data = np.ascontiguousarray(seq).tobytes()
+        assert self._fd is not None and len(data) == self._seq
+        os.pwrite(self._fd, data, self.offset + index * self._seq)
+
+    def close(self, *, sync: bool) -> None:
+        if self._fd is not None:
+            if sync:
+                os.fsync(self._fd)
+            os.close(self._fd)
+            self._fd = None
 
 
 def _tmp_prefix(out_dir: Path) -> str:

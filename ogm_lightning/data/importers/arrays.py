@@ -1,7 +1,8 @@
 """``arrays`` importer: plain arrays ``(N, T, C, H, W)`` in ``.npy`` / ``.npz``.
 
-File format: see :mod:`ogm_lightning.data.importers`. A ``.npy`` input is memory-mapped and
-converted one sequence at a time, so importing a large set needs memory for one sequence only.
+File format: see :mod:`ogm_lightning.data.importers`. A ``.npy`` input is read one sequence at a
+time (:class:`~ogm_lightning.data.format.NpyRows`) and written one at a time, so importing a large
+set needs memory for about one sequence only.
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ from ogm_lightning.channels import (
     STORAGE_SCALE,
 )
 from ogm_lightning.data.evidential import to_storage
-from ogm_lightning.data.format import SPLITS
+from ogm_lightning.data.format import SPLITS, NpyRows
 from ogm_lightning.data.importers._common import assign_splits, open_npz, write_sequences
 from ogm_lightning.data.validate import check_stored_values
 from ogm_lightning.errors import ConfigError, DataError
@@ -85,10 +86,13 @@ def _read(path: Path, key: str | None) -> tuple[dict[str, _Part], _Part | None]:
     suffix = path.suffix.lower()
     if suffix == ".npy":
         try:
-            arr = np.load(path, mmap_mode="r", allow_pickle=False)
-        except (OSError, ValueError) as e:
-            raise DataError(f"{path}: cannot be read as .npy ({e})") from None
-        return {}, _Part(arr, str(path))
+            rows = NpyRows(path)  # read row by row: bounded memory
+        except DataError:
+            try:  # e.g. a Fortran-order array: memory-mapped instead
+                rows = np.load(path, mmap_mode="r", allow_pickle=False)
+            except (OSError, ValueError) as e:
+                raise DataError(f"{path}: cannot be read as .npy ({e})") from None
+        return {}, _Part(rows, str(path))  # type: ignore[arg-type]
     if suffix != ".npz":
         raise DataError(f"{path}: unsupported file type; expected .npy or .npz")
     # .npz members cannot be memory-mapped: each imported member is loaded whole.
@@ -157,7 +161,7 @@ def import_arrays(
     """Import plain arrays ``(N, T, C, H, W)`` (format in :mod:`ogm_lightning.data.importers`).
 
     Args:
-        path: ``.npy`` (memory-mapped) or ``.npz``.
+        path: ``.npy`` (read sequence by sequence) or ``.npz`` (each member loaded whole).
         out_dir: new data set directory.
         channels: names of the ``C`` channels in the array's order (from the canonical seven; must
             include ``occupancy``; semantic channels all six or none).
