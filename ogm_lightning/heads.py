@@ -5,14 +5,18 @@ names the classes once.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from ogm_lightning.channels import CHANNELS, SEMANTIC_CLASSES
+from torch import nn
+
+from ogm_lightning.channels import CHANNELS, OCCUPANCY, SEMANTIC_CLASSES
 from ogm_lightning.errors import ConfigError
+from ogm_lightning.losses import BCELoss, WeightedSumLoss, build_loss
 from ogm_lightning.models.heads import HeadSpec
+from ogm_lightning.resources import resolve_config
 
 
 @dataclass
@@ -25,8 +29,11 @@ class HeadConfig:
             cyclist, static, unknown``.
         activation: ``identity`` (reference PredRNN++), ``sigmoid`` per channel, or ``softmax`` over
             the head's channels (one-hot classes).
-        loss: loss name (``l1``), or a mapping ``{name: ssim, window_size: 9}``, or a weighted sum
-            ``{ssim: {weight: 1.0, window_size: 9}, l1: {weight: 0.5}}`` (see ``ogm_lightning.losses``).
+        loss: anything :func:`~ogm_lightning.losses.build_loss` takes: a name (``l1``), a mapping
+            ``{name: ssim, window_size: 9}`` (optionally with ``weight``), a weighted sum
+            ``{ssim: {weight: 1.0, window_size: 9}, l1: {weight: 0.5}}``; or a YAML file holding
+            one of these (a path, or a name in the shipped configs such as ``loss/ssim.yaml``).
+            A lone ``bce`` under a sigmoid head is computed on the logits.
         weight: weight of this head's loss in the total (≥ 0).
         layers: 1 = the study's single 1×1 convolution; > 1 = a small convolutional stack.
         hidden: width of the stack's intermediate convolutions.
@@ -42,6 +49,38 @@ class HeadConfig:
     layers: int = 1
     hidden: int = 64
     class_balance: float | None = None
+
+    def build_loss(self, where: str | None = None) -> nn.Module:
+        """The loss module of this head, checked against its activation and class balance.
+
+        Raises:
+            ConfigError: naming ``where`` (default ``model.heads (name)``): unknown loss or option,
+                ``logits: true`` without a sigmoid or inside a weighted sum, or class balance of the
+                occupancy channel (a per-cell weight) with a frame-level loss (ssim, sinkhorn).
+        """
+        where = where or f"model.heads ({self.name})"
+        spec = load_loss_file(self.loss) if _is_loss_file(self.loss) else self.loss
+        if not isinstance(spec, (str, Mapping, list, nn.Module)):
+            raise ConfigError(f"{where}: loss must be a name, a mapping or a list, got {spec!r}")
+        try:
+            loss = build_loss(_with_logits(spec, self.activation, where))
+        except ConfigError as e:
+            raise ConfigError(f"{where}: {e}") from None
+        if not isinstance(loss, BCELoss) and any(
+            isinstance(m, BCELoss) and m.logits for m in _terms(loss)
+        ):
+            # the other terms of a weighted sum read probabilities, so the whole sum does
+            raise ConfigError(
+                f"{where}: bce inside a weighted sum takes probabilities; drop logits: true"
+            )
+        if self.class_balance is not None and OCCUPANCY in self.channels:
+            bad = [type(m).__name__ for m in _terms(loss) if getattr(m, "frame_level", False)]
+            if bad:
+                raise ConfigError(
+                    f"{where}: class_balance on the occupancy channel weights each cell (occupied "
+                    f"vs free), which only per-pixel losses take; {', '.join(bad)} cannot"
+                )
+        return loss
 
     def spec(self) -> HeadSpec:
         return HeadSpec(
@@ -96,23 +135,45 @@ def head_channels(heads: Sequence[HeadConfig]) -> list[str]:
     return [c for h in heads for c in h.channels]
 
 
-def load_loss_file(path: str) -> Any:
-    """Read a loss spec from YAML (``configs/loss/*.yaml``), relative to the working directory or,
-    failing that, to the repository the package was installed from."""
+def load_loss_file(path: str | Path) -> Any:
+    """Read a loss spec from YAML: a path (absolute or relative to the working directory), else a
+    name relative to the shipped configs (``loss/ssim``, ``configs/loss/ssim.yaml``); see
+    :func:`ogm_lightning.resources.resolve_config`."""
     import yaml
 
-    candidates = [Path(path), Path(__file__).resolve().parent.parent / path]
-    for c in candidates:
-        if c.is_file():
-            try:
-                spec = yaml.safe_load(c.read_text())
-            except yaml.YAMLError as e:
-                raise ConfigError(f"{c}: not valid YAML ({e})") from None
-            if not isinstance(spec, (str, dict)):
-                raise ConfigError(
-                    f"{c}: a loss file must hold a name or a mapping, got {type(spec).__name__}"
-                )
-            return spec
-    raise ConfigError(
-        f"loss file {path!r} not found (looked in {', '.join(str(c) for c in candidates)})"
-    )
+    file = resolve_config(path)
+    try:
+        spec = yaml.safe_load(file.read_text())
+    except yaml.YAMLError as e:
+        raise ConfigError(f"{file}: not valid YAML ({e})") from None
+    if not isinstance(spec, (str, dict, list)):
+        raise ConfigError(
+            f"{file}: a loss file must hold a name, a mapping or a list, got {type(spec).__name__}"
+        )
+    return spec
+
+
+def _is_loss_file(spec: Any) -> bool:
+    return isinstance(spec, (str, Path)) and str(spec).endswith((".yaml", ".yml"))
+
+
+def _with_logits(spec: Any, activation: str, where: str) -> Any:
+    """The spec of a lone ``bce`` gets ``logits`` from the activation: under a sigmoid it reads
+    the logits (numerically safe); ``logits: true`` under any other activation is an error."""
+    if spec == "bce":
+        spec = {"name": "bce"}
+    if not (isinstance(spec, Mapping) and spec.get("name") == "bce" and "weight" not in spec):
+        return spec
+    if activation == "sigmoid":
+        return {**spec, "logits": True}
+    if spec.get("logits"):
+        raise ConfigError(
+            f"{where}: bce with logits: true needs activation: sigmoid, got {activation!r}"
+        )
+    return spec
+
+
+def _terms(loss: nn.Module) -> list[nn.Module]:
+    if isinstance(loss, WeightedSumLoss):
+        return list(loss.losses.values())
+    return [loss]

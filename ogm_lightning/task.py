@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Sequence
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -13,76 +11,16 @@ import lightning as L
 import torch
 from torch import Tensor, nn
 
-from ogm_lightning.channels import OCCUPANCY, SEMANTIC_CLASSES, channel_indices
+from ogm_lightning.channels import OCCUPANCY, channel_indices
 from ogm_lightning.errors import ConfigError, DataError
-from ogm_lightning.heads import (
-    HeadConfig,
-    check_heads,
-    default_heads,
-    head_channels,
-    load_loss_file,
-)
-from ogm_lightning.losses import (
-    BCELoss,
-    GridLoss,
-    L1L2Loss,
-    L1Loss,
-    L2Loss,
-    SmoothL1Loss,
-    WeightedSumLoss,
-    binary_cell_weights,
-    build_loss,
-    class_balanced_weights,
-)
+from ogm_lightning.heads import HeadConfig, check_heads, default_heads, head_channels
+from ogm_lightning.losses import BCELoss, HeadBalance, head_balance
 from ogm_lightning.metrics import MSE, build_metric_collection
-from ogm_lightning.models import Persistence, ScheduledSampling, model_class
+from ogm_lightning.models import BackboneConfig, ScheduledSampling, build_network
 
 LOSS_FRAMES = ("all", "future")
 
-
-@dataclass
-class BackboneConfig:
-    """Which predictor to build and its architecture.
-
-    Args:
-        name: ``predrnnpp`` or ``persistence``.
-        num_hidden: widths of the Causal LSTM layers, bottom to top.
-        filter_size: odd kernel size of the recurrent convolutions.
-        patch_size: frames are folded into patches of this side before the first layer.
-        layer_norm: normalise the cells' convolutions.
-    """
-
-    name: str = "predrnnpp"
-    num_hidden: list[int] = field(default_factory=lambda: [32, 32])
-    filter_size: int = 5
-    patch_size: int = 4
-    layer_norm: bool = False
-
-
-def build_network(
-    backbone: BackboneConfig, input_channels: Sequence[str], heads: Sequence[HeadConfig]
-) -> nn.Module:
-    """Instantiate the predictor for these input channels and heads."""
-    cls = model_class(backbone.name)
-    targets = head_channels(heads)
-    if cls is Persistence:
-        return Persistence(len(input_channels), len(targets))
-    missing = [c for c in input_channels if c not in targets]
-    if missing:
-        raise ConfigError(
-            f"input channels {missing} are not predicted by any head; the model feeds its own "
-            f"predictions back as inputs after the context, so every input channel needs a head"
-        )
-    return cls(
-        in_channels=len(input_channels),
-        out_channels=len(targets),
-        num_hidden=backbone.num_hidden,
-        filter_size=backbone.filter_size,
-        patch_size=backbone.patch_size,
-        layer_norm=backbone.layer_norm,
-        heads=[h.spec() for h in heads],
-        feedback=[targets.index(c) for c in input_channels],
-    )
+__all__ = ["LOSS_FRAMES", "BackboneConfig", "OGMTask", "build_network"]
 
 
 def _as_dataclass(cls: type, value: Any) -> Any:
@@ -94,59 +32,6 @@ def _as_dataclass(cls: type, value: Any) -> Any:
             raise ConfigError(f"{cls.__name__}: unknown fields {unknown}; valid: {sorted(fields)}")
         return cls(**value)
     return value
-
-
-_PIXEL_LOSSES = (L1Loss, L2Loss, L1L2Loss, SmoothL1Loss, BCELoss)
-
-
-def _modules_of(loss_fn: nn.Module) -> list[nn.Module]:
-    if isinstance(loss_fn, WeightedSumLoss):
-        return [m for m in loss_fn.modules() if m is not loss_fn and isinstance(m, GridLoss)]
-    return [loss_fn]
-
-
-def _pair_loss_with_head(i: int, head: HeadConfig, loss_fn: nn.Module) -> None:
-    """Config-time checks of a head's loss against its activation and weighting.
-
-    BCE under a sigmoid head is computed on the logits (numerically safe); BCE on logits under a
-    head that emits no logits, and class balance of the occupancy channel (a per-cell weight) with
-    an inter-pixel loss, are errors.
-    """
-    where = f"model.heads[{i}] ({head.name})"
-    if isinstance(loss_fn, BCELoss):
-        if head.activation == "sigmoid":
-            loss_fn.logits = True
-        elif loss_fn.logits:
-            raise ConfigError(
-                f"{where}: bce with logits: true needs activation: sigmoid, got {head.activation!r}"
-            )
-    elif any(isinstance(m, BCELoss) and m.logits for m in _modules_of(loss_fn)):
-        # the other terms of a weighted sum read probabilities, so the whole sum does
-        raise ConfigError(
-            f"{where}: bce inside a weighted sum takes probabilities; drop logits: true"
-        )
-    if head.class_balance is not None and OCCUPANCY in head.channels:
-        bad = [type(m).__name__ for m in _modules_of(loss_fn) if not isinstance(m, _PIXEL_LOSSES)]
-        if bad:
-            raise ConfigError(
-                f"{where}: class_balance on the occupancy channel weights each cell (occupied vs "
-                f"free), which only per-pixel losses take; {', '.join(bad)} cannot"
-            )
-
-
-def _loss_from_config(spec: Any):
-    """``"l1"`` | ``{name: ssim, window_size: 9}`` | ``{ssim: {...}, l1: {...}}`` | a path to a YAML
-    file holding one of these (e.g. ``configs/loss/ssim.yaml``) → loss module."""
-    if isinstance(spec, str) and spec.endswith((".yaml", ".yml")):
-        spec = load_loss_file(spec)
-    if isinstance(spec, str):
-        return build_loss(spec)
-    if isinstance(spec, dict):
-        if "name" in spec:
-            opts = {k: v for k, v in spec.items() if k != "name"}
-            return build_loss(spec["name"], **opts)
-        return build_loss(dict(spec))
-    raise ConfigError(f"a head's loss must be a name or a mapping, got {spec!r}")
 
 
 class OGMTask(L.LightningModule):
@@ -215,17 +100,22 @@ class OGMTask(L.LightningModule):
         self.target_channels = head_channels(self.head_cfgs)
         self.save_hyperparameters()
 
-        self.net = build_network(self.backbone_cfg, self.input_channels, self.head_cfgs)
-        self.losses = nn.ModuleList(_loss_from_config(h.loss) for h in self.head_cfgs)
-        for i, (h, loss_fn) in enumerate(zip(self.head_cfgs, self.losses)):
-            _pair_loss_with_head(i, h, loss_fn)
+        self.net = build_network(
+            self.backbone_cfg,
+            self.input_channels,
+            self.target_channels,
+            [h.spec() for h in self.head_cfgs],
+        )
+        self.losses = nn.ModuleList(
+            h.build_loss(f"model.heads[{i}] ({h.name})") for i, h in enumerate(self.head_cfgs)
+        )
         bounds, start = [], 0
         for h in self.head_cfgs:
             bounds.append((start, start + len(h.channels)))
             start += len(h.channels)
         self.head_slices = [slice(a, b) for a, b in bounds]
         # Filled from the data set's class counts in setup() when class balance is asked for.
-        self._balance: list[dict[str, Tensor] | None] = [None] * len(self.head_cfgs)
+        self._balance: list[HeadBalance | None] = [None] * len(self.head_cfgs)
         self.val_mse = nn.ModuleList(MSE() for _ in range(horizon))
         self.test_metrics: nn.Module | None = None
         self.baseline_metrics: nn.Module | None = None
@@ -251,8 +141,7 @@ class OGMTask(L.LightningModule):
         if manifest is not None:
             # e.g. an SSIM window larger than the grid: fail before the first training step
             for loss_fn in self.losses:
-                for m in _modules_of(loss_fn):
-                    m.check_grid(*manifest.grid_shape)
+                loss_fn.check_grid(*manifest.grid_shape)
         if any(h.class_balance is not None for h in self.head_cfgs):
             if manifest is None:
                 raise ConfigError(
@@ -261,35 +150,12 @@ class OGMTask(L.LightningModule):
             self._setup_balance(manifest)
 
     def _setup_balance(self, manifest: Any) -> None:
+        """Class-balance weights of every balanced head from the train split's class counts."""
         counts = (manifest.class_counts or {}).get("train")
         for i, h in enumerate(self.head_cfgs):
-            if h.class_balance is None:
-                continue
-            where = f"model.heads[{i}] ({h.name}): class_balance"
-            if not counts:
-                raise DataError(
-                    f"{manifest.path}: {where} needs class_counts.train, which the manifest lacks"
-                )
-            sem = [c for c in h.channels if c in SEMANTIC_CLASSES]
-            entry: dict[str, Tensor] = {}
-            missing = [c for c in sem if c not in counts]
-            if OCCUPANCY in h.channels and not {"occupied", "free_space"} <= set(counts):
-                missing += ["occupied", "free_space"]
-            if missing:
-                raise DataError(f"{manifest.path}: {where} needs class_counts.train for {missing}")
-            if sem:
-                w = class_balanced_weights([counts[c]["cells"] for c in sem], h.class_balance)
-                per_channel = torch.ones(len(h.channels))
-                for c, wc in zip(sem, w):
-                    per_channel[h.channels.index(c)] = wc
-                entry["channel"] = per_channel
-            if OCCUPANCY in h.channels:
-                w = class_balanced_weights(
-                    [counts["occupied"]["cells"], counts["free_space"]["cells"]], h.class_balance
-                )
-                entry["occupied"], entry["free"] = w[0].reshape(()), w[1].reshape(())
-                entry["occupancy_index"] = torch.tensor(h.channels.index(OCCUPANCY))
-            self._balance[i] = entry
+            if h.class_balance is not None:
+                where = f"{manifest.path}: model.heads[{i}] ({h.name}): class_balance"
+                self._balance[i] = head_balance(h.channels, counts, h.class_balance, where=where)
 
     # ------------------------------------------------------------------ rollout and loss
     def forward(
@@ -305,21 +171,6 @@ class OGMTask(L.LightningModule):
             return self.net(targets, self.context, return_logits=True)
         return self.net(inputs, self.context, sampling_mask=sampling_mask, return_logits=True)
 
-    def _loss_weight(self, i: int, target: Tensor) -> Tensor | None:
-        """Class-balance weight of head ``i``: per channel ``(C,)``, or per cell when the head
-        balances the occupancy channel (occupied vs free: ``binary_cell_weights``)."""
-        entry = self._balance[i]
-        if entry is None:
-            return None
-        per_channel = entry.get("channel", torch.ones(target.shape[2])).to(target)
-        if "occupied" not in entry:
-            return per_channel
-        weight = per_channel.view(1, 1, -1, 1, 1).expand_as(target).clone()
-        k = int(entry["occupancy_index"])
-        pair = torch.stack([entry["free"], entry["occupied"]]).to(target)
-        weight[:, :, k] = weight[:, :, k] * binary_cell_weights(target[:, :, k], pair)
-        return weight
-
     def compute_loss(
         self, preds: Tensor, logits: Tensor, target: Tensor
     ) -> tuple[Tensor, dict[str, Tensor]]:
@@ -329,8 +180,9 @@ class OGMTask(L.LightningModule):
         parts: dict[str, Tensor] = {}
         for i, (h, sl, loss_fn) in enumerate(zip(self.head_cfgs, self.head_slices, self.losses)):
             p, z, t = preds[:, first:, sl], logits[:, first:, sl], target[:, first:, sl]
-            w = self._loss_weight(i, t)
-            # BCE under a sigmoid head reads the logits (see _pair_loss_with_head)
+            balance = self._balance[i]
+            w = balance.weight(t) if balance is not None else None
+            # BCE under a sigmoid head reads the logits (HeadConfig.build_loss)
             on_logits = isinstance(loss_fn, BCELoss) and loss_fn.logits
             value = loss_fn(z if on_logits else p, t, weight=w)
             parts[h.name] = value

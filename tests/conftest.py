@@ -28,6 +28,19 @@ def _seed() -> None:
     torch.manual_seed(0)
 
 
+@pytest.fixture(scope="module")
+def one_thread():
+    """One intra-op thread for a module of small-tensor tests (``pytest.mark.usefixtures``).
+
+    A second OpenMP thread gains little on such tensors, and on a shared 2-core machine its
+    barriers stall whenever another process holds a core (observed: 10x slower runs).
+    """
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
 @pytest.fixture(scope="session")
 def tiny_dataset(tmp_path_factory: pytest.TempPathFactory):
     """A small toy-world data set (32×32 grids) shared by the data / task / CLI tests."""

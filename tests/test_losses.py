@@ -34,14 +34,7 @@ from ogm_lightning.losses import (
 SHAPE = (2, 3, 2, 16, 16)
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    # these tensors are small: a second OpenMP thread gains little, and on a shared 2-core machine
-    # its barriers stall whenever another process holds a core (observed: 10x slower runs)
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 @pytest.fixture
@@ -383,6 +376,7 @@ def test_package_imports_only_torch_numpy_kornia():
         "numbers",
         "inspect",
         "typing",
+        "dataclasses",
     }
     root = Path(ogm_lightning.losses.__file__).parent
     for path in sorted(root.glob("*.py")):

@@ -124,3 +124,77 @@ def test_persistence_through_the_task_test_loop() -> None:
     mse = result["horizons"][(2, "occupancy", "mse")]["value"]
     expect = (target[:, 4:5] - target[:, 5:7]).pow(2).mean()
     torch.testing.assert_close(mse.float(), expect, rtol=1e-5, atol=1e-7)
+
+
+def test_head_loss_with_a_weight_is_a_weighted_term() -> None:
+    # {name: l1, weight: 2} is a one-term weighted sum: 2 * mean |p - t| (it used to be rejected)
+    task = _task([HeadConfig(loss={"name": "l1", "weight": 2.0})])
+    preds, target = torch.rand(2, 9, 1, 8, 8), torch.rand(2, 9, 1, 8, 8)
+    total, _ = task.compute_loss(preds, preds, target)
+    torch.testing.assert_close(total, 2.0 * (preds - target).abs().mean())
+
+
+def test_bce_reads_logits_only_under_a_sigmoid() -> None:
+    assert HeadConfig(activation="sigmoid", loss="bce").build_loss().logits is True
+    assert HeadConfig(activation="identity", loss="bce").build_loss().logits is False
+    # a weighted sum's terms read probabilities, whatever the activation
+    summed = HeadConfig(activation="sigmoid", loss={"bce": 1.0, "l1": 1.0}).build_loss()
+    assert not any(getattr(m, "logits", False) for m in summed.losses.values())
+    with pytest.raises(ConfigError, match="inside a weighted sum"):
+        HeadConfig(activation="sigmoid", loss={"bce": {"logits": True}, "l1": 1.0}).build_loss()
+
+
+def test_head_loss_from_a_shipped_config_name_in_another_directory(tmp_path, monkeypatch) -> None:
+    # "loss/ssim.yaml" does not exist under tmp_path: it resolves to the shipped configs/loss/ssim.yaml
+    monkeypatch.chdir(tmp_path)
+    loss = HeadConfig(loss="loss/ssim.yaml").build_loss()
+    assert loss.name == "ssim" and loss.window_size == 9
+    # a file in the working directory wins over the shipped one
+    (tmp_path / "loss").mkdir()
+    (tmp_path / "loss" / "ssim.yaml").write_text("name: ssim\nwindow_size: 5\n")
+    assert HeadConfig(loss="loss/ssim.yaml").build_loss().window_size == 5
+    with pytest.raises(ConfigError, match="not found"):
+        HeadConfig(loss="loss/nope.yaml").build_loss()
+
+
+def test_python_backbone_defaults_match_the_cli_default_config() -> None:
+    import yaml
+
+    from ogm_lightning.resources import resolve_config
+
+    cli = yaml.safe_load(resolve_config("default.yaml").read_text())["model"]["backbone"]
+    default = BackboneConfig()
+    assert {k: getattr(default, k) for k in cli} == cli
+
+
+def test_lr_decays_by_lr_decay_every_epoch(tiny_dataset, tmp_path) -> None:
+    import lightning as L
+
+    from ogm_lightning.data import OGMDataModule
+
+    seen: list[float] = []
+
+    class Record(L.Callback):
+        def on_train_epoch_start(self, trainer, pl_module) -> None:
+            seen.append(trainer.optimizers[0].param_groups[0]["lr"])
+
+    dm = OGMDataModule(root=tiny_dataset, batch_size=2, num_workers=0)
+    task = OGMTask(
+        backbone=BackboneConfig(num_hidden=[2], filter_size=3, patch_size=8),
+        lr=0.01,
+        lr_decay=0.977,
+    )
+    trainer = L.Trainer(
+        max_epochs=3,
+        limit_train_batches=1,
+        limit_val_batches=0,
+        accelerator="cpu",
+        logger=False,
+        enable_checkpointing=False,
+        enable_progress_bar=False,
+        enable_model_summary=False,
+        callbacks=[Record()],
+        default_root_dir=tmp_path,
+    )
+    trainer.fit(task, datamodule=dm)
+    assert seen == pytest.approx([0.01, 0.01 * 0.977, 0.01 * 0.977**2], rel=1e-9)

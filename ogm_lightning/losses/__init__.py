@@ -39,7 +39,7 @@ from .sinkhorn import (
     sinkhorn_loss,
 )
 from .ssim import SSIMLoss, ssim_loss
-from .weighting import binary_cell_weights, class_balanced_weights
+from .weighting import HeadBalance, binary_cell_weights, class_balanced_weights, head_balance
 
 LOSS_FUNCTIONS = {
     "l1": l1_loss,
@@ -58,6 +58,7 @@ __all__ = [
     "COMPOSITE",
     "EMPTY_MASS",
     "GridLoss",
+    "HeadBalance",
     "L1L2Loss",
     "L1Loss",
     "L2Loss",
@@ -74,6 +75,7 @@ __all__ = [
     "class_balanced_weights",
     "epsilon_schedule",
     "grid_to_measure",
+    "head_balance",
     "l1_loss",
     "l1l2_loss",
     "l2_loss",

@@ -1,18 +1,24 @@
 """Class-balanced weights (Cui et al., CVPR 2019, "Class-Balanced Loss Based on Effective Number
-of Samples") and their per-cell form for a binary occupancy target."""
+of Samples"), their per-cell form for a binary occupancy target, and the balance of one output
+head from a data set's class counts (:func:`head_balance`)."""
 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from numbers import Real
 
 import numpy as np
 import torch
 
-from ogm_lightning.errors import ConfigError, ShapeError
+from ogm_lightning.channels import OCCUPANCY, SEMANTIC_CLASSES
+from ogm_lightning.errors import ConfigError, DataError, ShapeError
 
-__all__ = ["binary_cell_weights", "class_balanced_weights"]
+__all__ = ["HeadBalance", "binary_cell_weights", "class_balanced_weights", "head_balance"]
+
+OCCUPANCY_COUNT_KEYS: tuple[str, str] = ("occupied", "free_space")
+"""Keys of a manifest's class counts behind the occupied vs free balance of the occupancy channel."""
 
 
 def class_balanced_weights(
@@ -75,3 +81,73 @@ def binary_cell_weights(
             f"binary_cell_weights: weights must be (w_free, w_occupied), got shape {tuple(w.shape)}"
         )
     return w[0] + (w[1] - w[0]) * target
+
+
+@dataclass(frozen=True)
+class HeadBalance:
+    """Class-balance weights of one head whose target has ``C`` channels.
+
+    Attributes:
+        channel: ``(C,)`` weight per channel (semantic classes balanced, others 1).
+        occupancy_index: position of the occupancy channel when it is balanced (occupied vs free
+            per cell), else ``None``.
+        free_occupied: ``(2,)`` ``(w_free, w_occupied)`` for that channel, else ``None``.
+    """
+
+    channel: torch.Tensor
+    occupancy_index: int | None = None
+    free_occupied: torch.Tensor | None = None
+
+    def weight(self, target: torch.Tensor) -> torch.Tensor:
+        """The loss weight for ``target (B, T, C, H, W)``: ``(C,)`` per channel, or per cell
+        ``(B, T, C, H, W)`` when the occupancy channel is balanced (:func:`binary_cell_weights`)."""
+        per_channel = self.channel.to(target)
+        if self.occupancy_index is None or self.free_occupied is None:
+            return per_channel
+        k = self.occupancy_index
+        weight = per_channel.view(1, 1, -1, 1, 1).expand_as(target).clone()
+        weight[:, :, k] = weight[:, :, k] * binary_cell_weights(
+            target[:, :, k], self.free_occupied.to(target)
+        )
+        return weight
+
+
+def head_balance(
+    channels: Sequence[str],
+    counts: Mapping[str, Mapping[str, float]] | None,
+    beta: float,
+    *,
+    where: str = "class_balance",
+) -> HeadBalance:
+    """Class-balanced weights for a head predicting ``channels`` from a split's class counts.
+
+    Args:
+        channels: the head's channels (names of :data:`ogm_lightning.channels.CHANNELS`).
+        counts: ``{class: {"cells": n, ...}}`` (a manifest's ``class_counts["train"]``): the
+            semantic channels need their own entry, the occupancy channel needs ``occupied`` and
+            ``free_space``.
+        beta: β of :func:`class_balanced_weights`, in [0, 1).
+        where: prefix of error messages (the config field and the file).
+
+    Raises:
+        DataError: ``counts`` is empty or lacks an entry the head needs (listed).
+    """
+    if not counts:
+        raise DataError(f"{where} needs class_counts.train, which the manifest lacks")
+    chans = list(channels)
+    sem = [c for c in chans if c in SEMANTIC_CLASSES]
+    missing = [c for c in sem if c not in counts]
+    if OCCUPANCY in chans:
+        missing += [k for k in OCCUPANCY_COUNT_KEYS if k not in counts]
+    if missing:
+        raise DataError(f"{where} needs class_counts.train for {missing}")
+    per_channel = torch.ones(len(chans))
+    if sem:
+        w = class_balanced_weights([counts[c]["cells"] for c in sem], beta)
+        for c, wc in zip(sem, w):
+            per_channel[chans.index(c)] = wc
+    if OCCUPANCY not in chans:
+        return HeadBalance(per_channel)
+    pair = class_balanced_weights([counts[k]["cells"] for k in OCCUPANCY_COUNT_KEYS], beta)
+    # class_balanced_weights gives (occupied, free); binary_cell_weights takes (free, occupied)
+    return HeadBalance(per_channel, chans.index(OCCUPANCY), torch.stack([pair[1], pair[0]]))
