@@ -11,7 +11,6 @@ written whatever the logger; a logger that can take media also gets them: W&B th
 
 from __future__ import annotations
 
-import csv
 import weakref
 from collections.abc import Iterator, Sequence
 from pathlib import Path
@@ -24,7 +23,7 @@ from lightning.pytorch.loggers import WandbLogger
 from lightning.pytorch.utilities import rank_zero_warn
 from torch import Tensor
 
-from ogm_lightning import viz
+from ogm_lightning import tables, viz
 from ogm_lightning.channels import SEMANTIC_CLASSES
 from ogm_lightning.errors import ConfigError
 
@@ -110,27 +109,9 @@ def log_table(
 
 
 # --------------------------------------------------------------------------- tables as files
-def _cell(v: Any) -> Any:
-    if isinstance(v, float):
-        return f"{v:.6g}"
-    return v
-
-
-def write_csv(path: Path, columns: Sequence[str], rows: Sequence[Sequence[Any]]) -> Path:
-    """Write a CSV table with a header line."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with path.open("w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(columns)
-        w.writerows([[_cell(v) for v in r] for r in rows])
-    return path
-
-
-def markdown_table(columns: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
-    """A GitHub-flavoured markdown table."""
-    lines = ["| " + " | ".join(map(str, columns)) + " |", "|" + "---|" * len(columns)]
-    lines += ["| " + " | ".join(str(_cell(v)) for v in r) + " |" for r in rows]
-    return "\n".join(lines) + "\n"
+# One renderer for every table of the project (ogm_lightning.tables); re-exported for callbacks.
+markdown_table = tables.markdown_table
+write_csv = tables.write_csv
 
 
 # --------------------------------------------------------------------------- data and model

@@ -13,19 +13,13 @@ from callbacks import _common as C
 from ogm_lightning import viz
 from ogm_lightning.channels import CHANNELS
 from ogm_lightning.errors import ConfigError
-from ogm_lightning.metrics import HIGHER_IS_BETTER, METRIC_NAMES, build_metric_collection
-from ogm_lightning.report import curves_csv
+from ogm_lightning.metrics import METRICS, build_metric_collection, metric_names
+from ogm_lightning.metrics.registry import check_metric_names
+from ogm_lightning.report import CURVES_COLUMNS, curves_csv
 
-COLUMNS = ["run", "channel", "metric", "step", "mean", "std", "value", "n"]
+COLUMNS = list(CURVES_COLUMNS)
 """CSV / table columns, as :func:`ogm_lightning.report.curves_csv` writes them: ``run`` the model
 (or ``persistence``), ``mean``/``std`` over sequences, ``value`` pooled over all grids."""
-
-DISPLAY_NAMES = {
-    "mse": "MSE",
-    "is": "Image Similarity",
-    "ap": "Average Precision",
-    "accuracy": "Accuracy",
-}
 
 
 def curve_rows(results: dict[str, Any]) -> list[list[Any]]:
@@ -61,17 +55,17 @@ def curve_plot(results: dict[str, Any], *, title: str | None = None) -> np.ndarr
             curves.setdefault(ch, {}).setdefault(m, {})[name] = s["mean"]
             if m not in metrics_seen:
                 metrics_seen.append(m)
-    order = [m for m in METRIC_NAMES if m in metrics_seen] + [
-        m for m in metrics_seen if m not in METRIC_NAMES
+    order = [m for m in METRICS if m in metrics_seen] + [
+        m for m in metrics_seen if m not in METRICS
     ]
-    shown = {m: DISPLAY_NAMES.get(m, m) for m in order}
+    shown = {m: METRICS[m].long_name or m if m in METRICS else m for m in order}
     rows = {
         ch: {shown[m]: panels[m] for m in order if m in panels}
         for ch, panels in sorted(
             curves.items(), key=lambda kv: CHANNELS.index(kv[0]) if kv[0] in CHANNELS else 99
         )
     }
-    ylabels = {shown[m]: f"{shown[m]} {'↑' if HIGHER_IS_BETTER.get(m) else '↓'}" for m in order}
+    ylabels = {shown[m]: METRICS[m].axis_label if m in METRICS else m for m in order}
     styles = {"persistence": {"linestyle": "--", "color": "0.45"}}
     return viz.horizon_curve_plot(rows, styles=styles, ylabels=ylabels, title=title)
 
@@ -97,7 +91,8 @@ class HorizonCurves(Callback):
         max_sequences: at most this many sequences for the fit-end evaluation, drawn with
             ``seed`` (``None``: the whole split).
         seed: seed of their choice.
-        metrics: metric names (default all of ``mse, is, ap, accuracy``) for the fit-end evaluation.
+        metrics: registered metric names for the fit-end evaluation (default: the study table's
+            ``mse, is, ap, accuracy``).
         baseline: add the persistence baseline (last observed frame) to the fit-end evaluation.
         batch_size: sequences per forward pass (default: the data module's batch size).
     """
@@ -119,14 +114,10 @@ class HorizonCurves(Callback):
             raise ConfigError(
                 f"HorizonCurves: max_sequences must be >= 1 or null, got {max_sequences}"
             )
-        bad = [m for m in metrics or [] if m not in METRIC_NAMES]
-        if bad:
-            raise ConfigError(
-                f"HorizonCurves: unknown metrics {bad}; valid names: {', '.join(METRIC_NAMES)}"
-            )
+        check_metric_names(metrics or [], "HorizonCurves")
         self.at_fit_end, self.at_test_end = at_fit_end, at_test_end
         self.split, self.max_sequences, self.seed = split, max_sequences, seed
-        self.metrics = list(metrics) if metrics else list(METRIC_NAMES)
+        self.metrics = list(metrics) if metrics else list(metric_names("study"))
         self.baseline, self.batch_size = baseline, batch_size
         self.indices: list[int] = []
         self.last_paths: dict[str, Path] = {}

@@ -30,8 +30,8 @@ class SemanticMaps(PredictionGrid):
             (colours mixed by probability: uncertain predictions look dim).
         on_missing: what to do when the heads predict no semantic channel: ``error`` raises a
             :class:`~ogm_lightning.errors.ConfigError` at setup naming the predicted channels;
-            ``skip`` disables the callback with a warning (for a callback list shared by
-            occupancy-only and semantic runs).
+            ``skip`` silently disables the callback (for a callback list shared by
+            occupancy-only and semantic runs, such as the default config's).
         every_n_epochs, num_sequences, split, seed, every, steps, scale, ego, labels,
             at_test_end, batch_size: as in :class:`~callbacks.PredictionGrid`.
     """
@@ -82,15 +82,14 @@ class SemanticMaps(PredictionGrid):
         self._sem_idx, self._sem_names = C.semantic_indices(pl_module)
         if self._sem_idx:
             return True
+        if self.on_missing == "skip":
+            return False
         chans = list(getattr(pl_module, "target_channels", []))
-        msg = (
+        raise ConfigError(
             f"SemanticMaps: the heads predict no semantic channel (predicted channels: {chans}); "
-            f"add a head over {list(SEMANTIC_CLASSES)} or remove SemanticMaps from trainer.callbacks"
+            f"add a head over {list(SEMANTIC_CLASSES)}, set on_missing: skip, or remove "
+            f"SemanticMaps from trainer.callbacks"
         )
-        if self.on_missing == "error":
-            raise ConfigError(msg)
-        C.warn_once(self, msg + "; skipping it (on_missing: skip)")
-        return False
 
     def tiles(self, x: np.ndarray, y: np.ndarray, p: np.ndarray) -> tuple[Any, Any, Any]:
         ctx, idx = self._context, self._sem_idx

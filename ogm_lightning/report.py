@@ -29,7 +29,6 @@ lower-is-better metrics (MSE, IS) a negative change is an improvement (the study
 from __future__ import annotations
 
 import csv
-import io
 import math
 import sys
 from collections.abc import Mapping, Sequence
@@ -38,6 +37,8 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, TextIO
 
 from ogm_lightning.errors import ConfigError, DataError
+from ogm_lightning.metrics.registry import METRICS, MetricInfo
+from ogm_lightning.tables import csv_text, markdown_table, text_table
 
 if TYPE_CHECKING:
     from rich.table import Table
@@ -47,35 +48,22 @@ TABLE_STEM = "metrics"
 run directory itself or in its ``tables/`` sub-directory."""
 TABLE_SUBDIR = "tables"
 CURVES_CSV = "curves.csv"
+CURVES_COLUMNS: tuple[str, ...] = ("run", "channel", "metric", "step", "mean", "std", "value", "n")
+"""Columns of :func:`curves_csv`: ``mean``/``std`` over sequences, ``value`` pooled over grids."""
 COMPARISON_STEM = "comparison"
 
-METRIC_ORDER: tuple[str, ...] = ("mse", "is", "ap", "accuracy")
 MINUS = "\u2212"
 
 Result = Mapping[str, Mapping[Any, Mapping[str, Any]]]
 """``OGMMetricCollection.compute()``: ``{"horizons": {(h, ch, m): {...}}, "steps": {...}}``."""
 
-
-@dataclass(frozen=True)
-class MetricColumn:
-    """How one metric is shown: header, display scale, decimals, direction."""
-
-    header: str
-    scale: float
-    digits: int
-    higher_is_better: bool
-
-    @property
-    def title(self) -> str:
-        return f"{self.header} {'↑' if self.higher_is_better else '↓'}"
+COLUMNS: Mapping[str, MetricInfo] = METRICS
+"""The metric registry (:data:`ogm_lightning.metrics.registry.METRICS`), by metric name."""
 
 
-COLUMNS: dict[str, MetricColumn] = {
-    "mse": MetricColumn("MSE (×10⁻²)", 100.0, 2, False),
-    "is": MetricColumn("IS", 1.0, 3, False),
-    "ap": MetricColumn("AP", 1.0, 3, True),
-    "accuracy": MetricColumn("Accuracy", 1.0, 3, True),
-}
+def metric_order() -> tuple[str, ...]:
+    """Every registered metric in display order (the registry's order)."""
+    return tuple(METRICS)
 
 
 @dataclass
@@ -98,7 +86,7 @@ class MetricTable:
     """Rows of the study's table plus rendering; ``baseline`` names the reference run, if any."""
 
     entries: list[TableRow]
-    metrics: tuple[str, ...] = METRIC_ORDER
+    metrics: tuple[str, ...] = field(default_factory=metric_order)
     baseline: str | None = None
 
     # ---------------------------------------------------------------- construction
@@ -194,7 +182,7 @@ class MetricTable:
 
     def header(self) -> list[str]:
         """Rendered column titles (metrics with their direction arrow)."""
-        return self._key_columns() + [COLUMNS[m].title for m in self.metrics]
+        return self._key_columns() + [COLUMNS[m].label for m in self.metrics]
 
     def cells(self) -> list[list[str]]:
         """Rendered cells, one list per row (``mean ± std`` and, joined, the change)."""
@@ -210,40 +198,23 @@ class MetricTable:
 
     def to_markdown(self) -> str:
         """GitHub-flavoured Markdown table followed by a one-line note."""
-        head = self.header()
-        lines = ["| " + " | ".join(head) + " |", "|" + "|".join(["---"] * len(head)) + "|"]
-        lines += ["| " + " | ".join(c) + " |" for c in self.cells()]
-        return "\n".join(lines) + f"\n\n{self._note()}\n"
+        return markdown_table(self.header(), self.cells(), note=self._note())
 
     def to_text(self) -> str:
         """Plain fixed-width text (never wraps): terminals without rich, logs, ``str(table)``."""
-        head, body = self.header(), self.cells()
-        widths = [max(len(x) for x in col) for col in zip(head, *body)]
-
-        def line(cells: list[str]) -> str:
-            return "  ".join(c.ljust(w) for c, w in zip(cells, widths)).rstrip()
-
-        rule = "  ".join("-" * w for w in widths)
-        out = [line(head), rule]
-        for i, (r, c) in enumerate(zip(self.entries, body)):
-            if i and r.horizon != self.entries[i - 1].horizon:
-                out.append(rule)
-            out.append(line(c))
-        return "\n".join(out) + f"\n{self._note()}\n"
+        rules = {
+            i
+            for i in range(1, len(self.entries))
+            if self.entries[i].horizon != self.entries[i - 1].horizon
+        }
+        return text_table(self.header(), self.cells(), rules_before=rules, note=self._note())
 
     def __str__(self) -> str:
         return self.to_text()
 
     def to_csv(self) -> str:
         """Machine-readable CSV (see module doc): unscaled, full precision."""
-        buf = io.StringIO()
-        writer = csv.writer(buf, lineterminator="\n")
-        writer.writerow(self.columns())
-        for line in self.rows():
-            writer.writerow(
-                ["" if v is None else repr(v) if isinstance(v, float) else v for v in line]
-            )
-        return buf.getvalue()
+        return csv_text(self.columns(), self.rows())
 
     def to_rich(self, title: str | None = None) -> Table:
         """A ``rich.table.Table``; in a comparison, changes are green when better, red when worse."""
@@ -253,7 +224,7 @@ class MetricTable:
         for h in self._key_columns():
             table.add_column(h, no_wrap=True)
         for m in self.metrics:
-            table.add_column(COLUMNS[m].title, justify="right", no_wrap=True)
+            table.add_column(COLUMNS[m].label, justify="right", no_wrap=True)
         n_keys = len(self._key_columns())
         for i, (r, cells) in enumerate(zip(self.entries, self.cells())):
             if i and r.horizon != self.entries[i - 1].horizon:
@@ -271,15 +242,15 @@ class MetricTable:
 
 def _metric_order(metrics: Sequence[str] | None, present: set[str]) -> tuple[str, ...]:
     if metrics is None:
-        return tuple(m for m in METRIC_ORDER if m in present)
+        return tuple(m for m in METRICS if m in present)
     for m in metrics:
-        if m not in COLUMNS:
-            raise ConfigError(f"unknown metric {m!r}; valid metrics: {', '.join(METRIC_ORDER)}")
+        if m not in METRICS:
+            raise ConfigError(f"unknown metric {m!r}; valid metrics: {', '.join(METRICS)}")
     return tuple(metrics)
 
 
 def format_stat(metric: str, mean: float, std: float) -> str:
-    """``"1.64 ± 1.07"`` with the metric's scale and decimals (MSE shown x10^2)."""
+    """``"1.64 ± 1.07"`` with the metric's registered scale and decimals (MSE shown x10^2)."""
     col = COLUMNS[metric]
     return f"{_num(mean * col.scale, col.digits)} ± {_num(std * col.scale, col.digits)}"
 
@@ -331,9 +302,7 @@ def write_table(table: MetricTable, directory: str | Path, *, stem: str = TABLE_
 def curves_csv(results: Mapping[str, Result] | Result) -> str:
     """Per-step curves as CSV: ``run, channel, metric, step, mean, std, value, n`` (step from 1)."""
     named: Mapping[str, Result] = {"": results} if "horizons" in results else results  # type: ignore[assignment,dict-item]
-    buf = io.StringIO()
-    writer = csv.writer(buf, lineterminator="\n")
-    writer.writerow(["run", "channel", "metric", "step", "mean", "std", "value", "n"])
+    rows: list[list[Any]] = []
     for run, result in named.items():
         for (ch, m), s in result.get("steps", {}).items():
             means = [_float(v) for v in s["mean"]]
@@ -341,8 +310,8 @@ def curves_csv(results: Mapping[str, Result] | Result) -> str:
             values = [_float(v) for v in s.get("value", s["mean"])]
             counts = [int(_float(v)) for v in s.get("n", [0] * len(means))]
             for t, (mean, std, value, n) in enumerate(zip(means, stds, values, counts)):
-                writer.writerow([run, ch, m, t + 1, repr(mean), repr(std), repr(value), n])
-    return buf.getvalue()
+                rows.append([run, ch, m, t + 1, mean, std, value, n])
+    return csv_text(CURVES_COLUMNS, rows)
 
 
 def write_curves(results: Mapping[str, Result] | Result, directory: str | Path) -> Path:
@@ -386,7 +355,7 @@ def read_table(path: str | Path) -> MetricTable:
         missing = [c for c in ("run", "horizon", "channel") if c not in fields]
         if missing:
             raise DataError(f"{p}: missing column(s) {missing}; found {fields}")
-        metrics = tuple(m for m in METRIC_ORDER if f"{m}_mean" in fields and f"{m}_std" in fields)
+        metrics = tuple(m for m in METRICS if f"{m}_mean" in fields and f"{m}_std" in fields)
         rows = []
         for i, line in enumerate(reader, start=2):
             try:
@@ -480,7 +449,7 @@ def join_reports(
     else:
         raise ConfigError(f"report: unknown baseline {baseline!r}; runs: {', '.join(labels)}")
 
-    common = [m for m in METRIC_ORDER if all(m in t.metrics for t in tables)]
+    common = [m for m in METRICS if all(m in t.metrics for t in tables)]
     order = _metric_order(metrics, set(common))
     for m in order:
         if m not in common:

@@ -4,7 +4,7 @@ W&B offline (files in the run directory and in the offline W&B run, config pushe
 from __future__ import annotations
 
 import csv
-import json
+import warnings
 from pathlib import Path
 from types import SimpleNamespace
 from typing import Any
@@ -52,52 +52,11 @@ def wandb_offline(tmp_path: Path, monkeypatch: pytest.MonkeyPatch):
     wandb.finish()
 
 
-def wandb_run_records(save_dir: Path) -> tuple[dict[str, Any], Any]:
-    """``(config, run record)`` read back from the offline run's ``run-*.wandb`` log.
-
-    W&B >= 0.19 writes ``files/config.yaml`` only when a run is synced, so the config is read
-    from the transaction log (LevelDB-style blocks of records; protobuf ``Record`` messages).
-    """
-    from wandb.proto import wandb_internal_pb2 as pb
-
-    runs = sorted(save_dir.glob("wandb/offline-run-*"))
-    assert runs, f"no offline W&B run under {save_dir}"
-    cfg_yaml = runs[-1] / "files" / "config.yaml"
-    (log,) = runs[-1].glob("run-*.wandb")
-    data = log.read_bytes()
-    assert data[:4] == b":W&B"
-    payloads, pos, block, buf = [], 7, 32768, b""
-    while pos + 7 <= len(data):
-        if block - pos % block < 7:
-            pos += block - pos % block
-            continue
-        length, kind = int.from_bytes(data[pos + 4 : pos + 6], "little"), data[pos + 6]
-        chunk = data[pos + 7 : pos + 7 + length]
-        pos += 7 + length
-        if kind == 1:
-            payloads.append(chunk)
-        elif kind == 2:
-            buf = chunk
-        elif kind == 3:
-            buf += chunk
-        elif kind == 4:
-            payloads.append(buf + chunk)
-    config: dict[str, Any] = {}
-    run = None
-    for raw in payloads:
-        rec = pb.Record()
-        rec.ParseFromString(raw)
-        which = rec.WhichOneof("record_type")
-        if which == "run":
-            run = rec.run
-        if which in ("run", "config"):
-            for item in (rec.run.config if which == "run" else rec.config).update:
-                config[item.key] = json.loads(item.value_json)
-    if cfg_yaml.is_file():  # a synced run: the file is authoritative
-        import yaml
-
-        config = {k: v["value"] for k, v in yaml.safe_load(cfg_yaml.read_text()).items()}
-    return config, run
+def wandb_run_view(logger: Any) -> tuple[dict[str, Any], Any]:
+    """``(config, run)`` of a live W&B run through wandb's public ``Run`` API (``run.config``,
+    ``run.name``, ``run.tags``, ``run.group``); read before ``wandb.finish()``."""
+    run = logger.experiment
+    return dict(run.config), run
 
 
 def fake_trainer(dm: Any = None, loggers: list | None = None) -> SimpleNamespace:
@@ -127,9 +86,10 @@ def test_channel_not_predicted_is_a_setup_error(toy_dataset: Path) -> None:
     with pytest.raises(ConfigError, match="no semantic channel"):
         RolloutVideo(channel="semantic").setup(fake_trainer(dm), module, "fit")
     skipped = SemanticMaps(on_missing="skip")
-    with pytest.warns(UserWarning, match="skipping"):
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # the default config's SemanticMaps must stay silent
         skipped.setup(fake_trainer(dm), module, "fit")
-    skipped.on_validation_epoch_end(fake_trainer(dm), module)  # inactive: does nothing
+        skipped.on_validation_epoch_end(fake_trainer(dm), module)  # inactive: does nothing
 
 
 def test_too_many_sequences_or_too_short_split(toy_dataset: Path) -> None:
@@ -207,17 +167,31 @@ def test_media_reach_tensorboard_like_loggers_and_never_fail_on_csv(tmp_path: Pa
     C.log_images(fake_trainer(loggers=[]), "k", [img])  # logger=False
 
 
+def _footprint_cells(shape: tuple[int, int], length: float, width: float, cell: float):
+    """Brute force from the definition: the cells whose centre lies within length/2 of the grid
+    centre along the columns (driving direction) and width/2 along the rows, as a half-open box."""
+    h, w = shape
+    rows = [r for r in range(h) if abs((r + 0.5) * cell - h * cell / 2) <= width / 2 + 1e-9]
+    cols = [c for c in range(w) if abs((c + 0.5) * cell - w * cell / 2) <= length / 2 + 1e-9]
+    return rows[0], rows[-1] + 1, cols[0], cols[-1] + 1
+
+
 def test_ego_marker_choice(toy_dataset: Path) -> None:
+    from ogm_lightning.channels import DEFAULT_EGO_FOOTPRINT_M
+
     dm = ready_datamodule(toy_dataset)
-    assert C.ego_for(dm.manifest, "auto") is None  # the toy world has no ego vehicle
-    assert C.ego_for(dm.manifest, False) is None
-    assert C.ego_for(dm.manifest, True) == (29, 35, 25, 39)  # 4.6 m x 1.9 m at 1/3 m, 64 cells
+    m = dm.manifest
+    assert C.ego_for(m, "auto") is None  # the toy world has no ego vehicle
+    assert C.ego_for(m, False) is None
+    # forced on a world that states no footprint: the default one
+    expect = _footprint_cells(tuple(m.grid_shape), *DEFAULT_EGO_FOOTPRINT_M, float(m.cell_size))
+    assert C.ego_for(m, True) == expect
     ego_world = SimpleNamespace(
         generator={"name": "evidential", "params": {"ego_length": 3.0, "ego_width": 1.0}},
         grid_shape=(128, 128),
         cell_size=0.5,
     )
-    assert C.ego_for(ego_world, "auto") == (63, 65, 61, 67)
+    assert C.ego_for(ego_world, "auto") == _footprint_cells((128, 128), 3.0, 1.0, 0.5)
 
 
 class CountingModule(torch.nn.Module):
@@ -321,6 +295,10 @@ def test_fit_and_test_with_every_callback_wandb_offline(
     )
     trainer.fit(task, datamodule=dm)
     trainer.test(task, datamodule=dm)
+    wconfig, wrun = wandb_run_view(logger)
+    for key, value in config.items():
+        assert wconfig[key] == value, key
+    assert wrun.name == "tiny" and list(wrun.tags) == ["tiny", "cb"] and wrun.group == "tests"
     wandb_offline.finish()
 
     media = run / "media"
@@ -360,15 +338,6 @@ def test_fit_and_test_with_every_callback_wandb_offline(
     assert list((wmedia / "table" / "data").glob("class_statistics_*.table.json"))
     assert list((wmedia / "table" / "test").glob("horizon_curves_table_*.table.json"))
 
-    wconfig, wrun = wandb_run_records(run)
-    for key, value in config.items():
-        assert wconfig[key] == value, key
-    assert (
-        wrun.display_name == "tiny"
-        and list(wrun.tags) == ["tiny", "cb"]
-        and wrun.run_group == "tests"
-    )
-
 
 def test_cli_pushes_the_resolved_config_to_wandb(
     toy_dataset: Path, tmp_path: Path, wandb_offline, monkeypatch: pytest.MonkeyPatch
@@ -399,7 +368,8 @@ def test_cli_pushes_the_resolved_config_to_wandb(
         "--trainer.logger.init_args.group=loss-study",
         f"--run_dir={run}",
     ]
-    with pytest.warns(UserWarning, match="SemanticMaps: the heads predict no semantic channel"):
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
         cli = OGMCLI(
             OGMTask,
             OGMDataModule,
@@ -421,17 +391,19 @@ def test_cli_pushes_the_resolved_config_to_wandb(
         ):
             assert n in names
         cli.trainer.fit(cli.model, datamodule=cli.datamodule)
+    # the default config's SemanticMaps (on_missing: skip) stays silent without a semantic head
+    assert not [w for w in caught if "SemanticMaps" in str(w.message)]
+    wconfig, wrun = wandb_run_view(cli.trainer.logger)
     wandb_offline.finish()
 
     (saver,) = [cb for cb in cli.trainer.callbacks if isinstance(cb, OGMSaveConfigCallback)]
     written = yaml.safe_load((run / "config.yaml").read_text())
     assert saver.pushed_config == written
-    wconfig, wrun = wandb_run_records(run)
     for key, value in written.items():
         assert wconfig[key] == value, key
     assert wconfig["trainer"]["max_epochs"] == 1 and wconfig["data"]["root"] == str(toy_dataset)
-    assert list(wrun.tags) == ["cli", "tiny"] and wrun.run_group == "loss-study"
-    assert wrun.display_name == run.name
+    assert list(wrun.tags) == ["cli", "tiny"] and wrun.group == "loss-study"
+    assert wrun.name == run.name
     for rel in (
         "media/prediction_grid/val_epoch000.png",
         "media/rollout/test_long_fit_end.gif",

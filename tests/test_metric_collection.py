@@ -117,8 +117,36 @@ def test_bad_input_and_config() -> None:
         build_metric_collection(["occupancy"], horizons=(0, 5))
     with pytest.raises(ConfigError, match="thresholds"):
         build_metric_collection(["occupancy"], thresholds=(0.9, 0.1))
-    with pytest.raises(ConfigError, match="ap_thresholds"):
-        build_metric_collection(["occupancy"], ap_thresholds=None)  # type: ignore[arg-type]
+    with pytest.raises(ConfigError, match="ap_thresholds must be an int >= 2"):
+        build_metric_collection(["occupancy"], ap_thresholds=1)
+
+
+def test_exact_ap_matches_torchmetrics_per_sequence_and_pooled() -> None:
+    from torchmetrics.functional.classification import binary_average_precision
+
+    preds, target = make_data(b=4, t=5, seed=3)
+    coll = build_metric_collection(CHANNELS, horizons=(1, 3), ap_thresholds=None, metrics=["ap"])
+    coll.update(preds[:1], target[:1])
+    coll.update(preds[1:], target[1:])
+    out = coll.compute()
+    for ci, ch in enumerate(CHANNELS):
+        pos = 2 / 3 if ch == "occupancy" else 0.5
+        for h in (1, 3):
+            p, y = preds[:, :h, ci], (target[:, :h, ci] >= pos).long()
+            per_seq = torch.stack(
+                [binary_average_precision(p[i].reshape(-1), y[i].reshape(-1)) for i in range(4)]
+            ).double()
+            got = out["horizons"][(h, ch, "ap")]
+            torch.testing.assert_close(got["mean"], per_seq.mean(), rtol=1e-6, atol=1e-6)
+            torch.testing.assert_close(got["std"], per_seq.std(), rtol=1e-6, atol=1e-6)
+            pooled = binary_average_precision(p.reshape(-1), y.reshape(-1)).double()
+            torch.testing.assert_close(got["value"], pooled, rtol=1e-6, atol=1e-6)
+        step2 = binary_average_precision(
+            preds[:, 1, ci].reshape(-1), (target[:, 1, ci] >= pos).long().reshape(-1)
+        ).double()
+        torch.testing.assert_close(
+            out["steps"][(ch, "ap")]["value"][1], step2, rtol=1e-6, atol=1e-9
+        )
 
 
 def test_metric_subset_and_reset() -> None:

@@ -136,10 +136,36 @@ def test_bad_thresholds(thresholds) -> None:
         MSE(ddof=2)
 
 
-def test_state_dtypes_and_device_move() -> None:
-    metric = ImageSimilarity()
-    assert metric.total.dtype == torch.float64
-    metric = metric.to("cpu")
-    preds, target = make_data(n_seq=2, seed=5)
-    metric.update(preds.double(), target.to(torch.uint8).float())
-    assert torch.isfinite(metric.compute()["value"])
+@pytest.mark.parametrize("cls", [MSE, Accuracy, ImageSimilarity, AveragePrecision])
+def test_states_keep_float64_under_module_casts_and_follow_the_device(cls) -> None:
+    preds, target = make_data(n_seq=3, seed=5)
+    reference = cls()
+    reference.update(preds, target)
+    # a whole-model cast (half precision) must not round the float64 sums of the states
+    cast = cls().half()
+    cast.update(preds, target)
+    states = list(cast._defaults)
+    assert states and all(getattr(cast, s).dtype == torch.float64 for s in states)
+    torch.testing.assert_close(cast.compute(), reference.compute(), rtol=0, atol=0)
+    # every state is a registered state: moving the module moves all of them
+    moved = cls().to("meta")
+    assert all(getattr(moved, s).device.type == "meta" for s in states)
+
+
+def test_collection_states_follow_the_device() -> None:
+    from ogm_lightning.metrics import build_metric_collection
+
+    coll = build_metric_collection(["occupancy", "vehicle"], horizons=(2,)).to("meta")
+    assert coll._defaults and all(getattr(coll, s).device.type == "meta" for s in coll._defaults)
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")
+@pytest.mark.parametrize("cls", [MSE, Accuracy, ImageSimilarity, AveragePrecision])
+def test_cuda_states_and_result_match_cpu(cls) -> None:
+    preds, target = make_data(n_seq=3, seed=6)
+    cpu, gpu = cls(), cls().to("cuda")
+    cpu.update(preds, target)
+    gpu.update(preds.cuda(), target.cuda())
+    out = gpu.compute()
+    assert all(v.device.type == "cuda" for v in out.values())
+    torch.testing.assert_close({k: v.cpu() for k, v in out.items()}, cpu.compute())

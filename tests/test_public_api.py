@@ -27,9 +27,9 @@ def _imports(path: Path) -> set[str]:
 
 
 def test_models_losses_metrics_viz_never_import_lightning_or_each_other() -> None:
-    layers = {"models": [], "losses": [], "metrics": []}
+    layers = ("models", "losses", "metrics", "viz")
     files = {name: sorted((PKG / name).glob("*.py")) for name in layers}
-    files["viz"] = [PKG / "viz.py"]
+    assert all(files.values()), files
     for layer, paths in files.items():
         others = {
             f"ogm_lightning.{o}"

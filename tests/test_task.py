@@ -198,3 +198,25 @@ def test_lr_decays_by_lr_decay_every_epoch(tiny_dataset, tmp_path) -> None:
     )
     trainer.fit(task, datamodule=dm)
     assert seen == pytest.approx([0.01, 0.01 * 0.977, 0.01 * 0.977**2], rel=1e-9)
+
+
+def test_exact_ap_through_the_task_test_loop() -> None:
+    from torchmetrics.functional.classification import binary_average_precision
+
+    # ap_thresholds: None (exact AP) is accepted end to end, not only at construction
+    task = OGMTask(
+        backbone=BackboneConfig(name="persistence"),
+        test_horizons=[2],
+        test_baseline=False,
+        ap_thresholds=None,
+    )
+    target = torch.rand(3, 8, 1, 16, 16)
+    task.on_test_start()
+    task.test_step((target, target), 0)
+    task.on_test_epoch_end()
+    ap = task.test_results["persistence"]["horizons"][(2, "occupancy", "ap")]["value"]
+    # persistence repeats the last observed frame (index 4) as the prediction of frames 5, 6
+    scores = target[:, 4:5, 0].expand(-1, 2, -1, -1)
+    labels = (target[:, 5:7, 0] >= 2 / 3).long()
+    expect = binary_average_precision(scores.reshape(-1), labels.reshape(-1))
+    torch.testing.assert_close(ap.float(), expect, rtol=1e-5, atol=1e-6)

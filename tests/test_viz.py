@@ -95,9 +95,13 @@ def test_semantic_errors() -> None:
 def test_ego_box_matches_the_data_footprint() -> None:
     from ogm_lightning.data.geometry import rectangle_mask
 
-    mask = rectangle_mask(4.6, 1.9, grid_size=128, cell_size=1 / 3)
-    rows, cols = np.nonzero(mask)
-    assert viz.ego_box((128, 128)) == (rows.min(), rows.max() + 1, cols.min(), cols.max() + 1)
+    for length, width, cell in ((4.6, 1.9, 1 / 3), (3.0, 1.0, 0.5)):
+        mask = rectangle_mask(length, width, grid_size=128, cell_size=cell)
+        rows, cols = np.nonzero(mask)
+        box = viz.ego_box((128, 128), length_m=length, width_m=width, cell_size=cell)
+        assert box == (rows.min(), rows.max() + 1, cols.min(), cols.max() + 1)
+    with pytest.raises(TypeError):  # the footprint is the data's to state, not a viz default
+        viz.ego_box((128, 128))  # type: ignore[call-arg]
 
 
 def test_draw_ego_outlines_without_covering_the_footprint() -> None:
@@ -188,12 +192,29 @@ def test_stack_images_pads_and_separates() -> None:
     assert np.all(out[4:7] == viz.BACKGROUND) and np.all(out[:4, 5:] == viz.BACKGROUND)
 
 
-def test_pixel_font() -> None:
-    assert viz.text_size("GT", 1) == (7, 11)
-    mask = viz.render_text("t=1", scale=2)
-    assert mask.shape == (14, (6 * 3 - 1) * 2) and mask.any()
-    assert np.array_equal(viz.render_text("a"), viz.render_text("A"))
-    assert viz.render_text("~").any()  # unknown characters draw a "?"
+def test_text_is_drawn_by_pillow() -> None:
+    from PIL import Image, ImageDraw, ImageFont
+
+    for scale in (1, 2):
+        h, w = viz.text_size("t=1", scale)
+        mask = viz.render_text("t=1", scale=scale)
+        assert mask.shape == (h, w) and mask.any()
+        # one line height per scale, whatever the text, so labels of a row align
+        assert viz.text_size("GT", scale)[0] == h and viz.text_size("", scale) == (h, 0)
+        # the same text through Pillow directly: the ink sits at the same columns
+        font = ImageFont.load_default(size=10 * scale)
+        ref = Image.new("L", (w + 4, 4 * h), 0)
+        ImageDraw.Draw(ref).text((0, h), "t=1", fill=255, font=font)
+        ref_cols = np.nonzero((np.asarray(ref) >= 128).any(axis=0))[0]
+        cols = np.nonzero(mask.any(axis=0))[0]
+        assert (cols.min(), cols.max()) == (ref_cols.min(), ref_cols.max())
+        assert mask.sum() == (np.asarray(ref) >= 128).sum()  # nothing clipped
+    assert viz.text_size("t=1", 2)[1] > viz.text_size("t=1", 1)[1]
+    canvas = np.zeros((40, 60, 3), dtype=np.uint8)
+    viz.put_text(canvas, "AP", 2, 3, color=(255, 0, 0))
+    painted = np.all(canvas == (255, 0, 0), axis=-1)
+    assert painted.any()
+    assert not painted[:2].any() and not painted[:, :3].any()
 
 
 # --------------------------------------------------------------------------- rollout frames and files

@@ -5,6 +5,9 @@
   pooled value and mean +- std over sequences.
 * :func:`build_metric_collection` (:mod:`.collection`): every channel x horizon x step from
   ``(B, T, C, H, W)`` future frames, one ``Metric`` (DDP-exact sums).
+* :mod:`.registry`: the one registry of metric metadata (:data:`METRICS`: name, class, kernel,
+  direction, display scale, column label, table), read by the collection, the report, the
+  horizon curves and the loggers.
 * :mod:`.functional`: the per-grid functions (exact vectorised L1 distance transform, IS, AP, ...).
 
 Category thresholds ``(low, high)``: free ``p < low``, unknown ``low <= p < high``, occupied
@@ -14,8 +17,6 @@ Category thresholds ``(low, high)``: free ``p < low``, unknown ``low <= p < high
 
 from ogm_lightning.metrics._checks import DEFAULT_THRESHOLDS, PUBLIC_CODE_THRESHOLDS
 from ogm_lightning.metrics.collection import (
-    HIGHER_IS_BETTER,
-    METRIC_NAMES,
     OGMMetricCollection,
     build_metric_collection,
     flatten_result,
@@ -36,16 +37,31 @@ from ogm_lightning.metrics.grid_metrics import (
     SequenceStatMetric,
     mean_std,
 )
+from ogm_lightning.metrics.registry import (
+    HIGHER_IS_BETTER,
+    METRIC_NAMES,
+    METRIC_TABLES,
+    METRICS,
+    KernelOptions,
+    MetricInfo,
+    metric_info,
+    metric_names,
+    register_metric,
+)
 
 __all__ = [
     "DEFAULT_THRESHOLDS",
     "HIGHER_IS_BETTER",
+    "METRICS",
     "METRIC_NAMES",
+    "METRIC_TABLES",
     "MSE",
     "PUBLIC_CODE_THRESHOLDS",
     "Accuracy",
     "AveragePrecision",
     "ImageSimilarity",
+    "KernelOptions",
+    "MetricInfo",
     "OGMMetricCollection",
     "SequenceStatMetric",
     "accuracy",
@@ -56,5 +72,8 @@ __all__ = [
     "image_similarity",
     "l1_distance_transform",
     "mean_std",
+    "metric_info",
+    "metric_names",
     "mse",
+    "register_metric",
 ]

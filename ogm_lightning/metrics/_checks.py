@@ -8,10 +8,12 @@ from collections.abc import Sequence
 import torch
 from torch import Tensor
 
+from ogm_lightning.channels import OCCUPANCY_THRESHOLDS
 from ogm_lightning.errors import ConfigError, ShapeError
 
-DEFAULT_THRESHOLDS: tuple[float, float] = (1.0 / 3.0, 2.0 / 3.0)
-"""The study's rounding of grid values to free / unknown / occupied (section 3.4.3)."""
+DEFAULT_THRESHOLDS: tuple[float, float] = OCCUPANCY_THRESHOLDS
+"""The study's rounding of grid values to free / unknown / occupied (section 3.4.3); an alias of
+:data:`ogm_lightning.channels.OCCUPANCY_THRESHOLDS`."""
 
 PUBLIC_CODE_THRESHOLDS: tuple[float, float] = (0.20, 0.85)
 """Thresholds hand-picked in the public OGM metric code of earlier papers (Lange et al.,

@@ -22,6 +22,9 @@ class StatKernel:
     name: str = ""
     size: int = 0
     higher_is_better: bool = False
+    #: False for a metric whose value is not a function of summed statistics (exact AP): the
+    #: collection then keeps the grids and calls :meth:`slot_values` instead
+    additive: bool = True
 
     def grid_stats(self, preds: Tensor, target: Tensor) -> Tensor:
         """``(..., H, W)`` x2 -> ``(..., size)`` float64 (inputs already checked)."""
@@ -123,3 +126,44 @@ class BinnedAPStats(StatKernel):
 
     def reduce(self, stats: Tensor) -> Tensor:
         return F.average_precision_from_histograms(stats, no_positive=self.no_positive)
+
+
+class ExactAPStats(StatKernel):
+    """Exact AP (every distinct score a point of the curve): not additive, so the collection
+    stores the grids and asks for the value of each slot directly.
+
+    A cell is positive when ``target >= positive_threshold``; the score is the predicted value.
+    """
+
+    name = "ap"
+    higher_is_better = True
+    additive = False
+
+    def __init__(self, positive_threshold: float, no_positive: F.NoPositive) -> None:
+        self.positive_threshold = positive_threshold
+        self.no_positive = no_positive
+
+    def slot_values(
+        self, preds: Tensor, target: Tensor, slots: list[slice], *, pooled: bool = False
+    ) -> Tensor:
+        """AP over the frames ``preds[:, slot]`` of every slot.
+
+        Args:
+            preds, target: ``(B, F, H, W)`` (dimension 0 = sequences).
+            slots: frame ranges (a horizon's leading frames, or one step).
+            pooled: one AP over all sequences (``(S,)``) instead of one per sequence (``(B, S)``).
+        """
+        positive = target >= self.positive_threshold
+        groups = [(preds, positive)] if pooled else list(zip(preds[:, None], positive[:, None]))
+        values = torch.stack(
+            [
+                torch.stack(
+                    [
+                        F.average_precision_exact(p[:, sl], y[:, sl], no_positive=self.no_positive)
+                        for sl in slots
+                    ]
+                )
+                for p, y in groups
+            ]
+        )
+        return values[0] if pooled else values

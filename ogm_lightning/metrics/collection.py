@@ -15,7 +15,7 @@ import torch
 from torch import Tensor
 from torchmetrics import Metric
 
-from ogm_lightning.channels import CHANNELS, OCCUPANCY
+from ogm_lightning.channels import CHANNELS
 from ogm_lightning.errors import ConfigError, ShapeError, unknown_name
 from ogm_lightning.metrics import functional as F
 from ogm_lightning.metrics._checks import (
@@ -24,22 +24,25 @@ from ogm_lightning.metrics._checks import (
     check_pair,
     check_thresholds,
 )
-from ogm_lightning.metrics._stats import (
-    AccuracyStats,
-    BinnedAPStats,
-    ImageSimilarityStats,
-    MSEStats,
-    StatKernel,
-)
+from ogm_lightning.metrics._stats import StatKernel
 from ogm_lightning.metrics.grid_metrics import mean_std
+from ogm_lightning.metrics.registry import (
+    HIGHER_IS_BETTER,
+    METRIC_NAMES,
+    METRICS,
+    SEMANTIC_POSITIVE_THRESHOLD,
+    KernelOptions,
+    metric_names,
+)
 
-METRIC_NAMES: tuple[str, ...] = ("mse", "is", "ap", "accuracy")
-"""Metric keys, in the column order of the study's tables."""
-
-HIGHER_IS_BETTER: dict[str, bool] = {"mse": False, "is": False, "ap": True, "accuracy": True}
-
-SEMANTIC_POSITIVE_THRESHOLD = 0.5
-"""A semantic channel is binary: its AP counts target >= 0.5 as positive."""
+__all__ = [
+    "HIGHER_IS_BETTER",
+    "METRIC_NAMES",
+    "SEMANTIC_POSITIVE_THRESHOLD",
+    "OGMMetricCollection",
+    "build_metric_collection",
+    "flatten_result",
+]
 
 Result = dict[str, dict[Any, dict[str, Tensor]]]
 
@@ -62,14 +65,15 @@ class OGMMetricCollection(Metric):
           "steps":    {(channel, metric):    {"mean", "std", "value", "n"}},  # float64 (steps,)
         }
 
-    with ``metric`` in :data:`METRIC_NAMES`, ``mean``/``std`` over sequences (``ddof`` as
+    with ``metric`` a name of :data:`~ogm_lightning.metrics.registry.METRICS`, ``mean``/``std`` over sequences (``ddof`` as
     given), ``value`` pooled over all grids, ``n`` the number of sequences behind mean / std.
     ``"steps"`` is empty when ``steps == 0``. :func:`flatten_result` turns it into loggable
     scalars; :mod:`ogm_lightning.report` into the study's table.
 
-    AP uses the binned curve (``ap_thresholds`` int): the exact mode of
-    :class:`~ogm_lightning.metrics.AveragePrecision` stores every score, which a test set of
-    thousands of 15-frame sequences x 7 channels cannot afford.
+    ``metrics`` are registry names (default ``None``: the study table's ``mse, is, ap,
+    accuracy``); the result follows the registry's order. AP uses the binned curve with
+    ``ap_thresholds`` bins (an int >= 2); ``None`` gives the exact AP, which keeps every
+    predicted and target grid until ``compute`` (memory grows with the data: small test sets).
     """
 
     is_differentiable = False
@@ -82,9 +86,9 @@ class OGMMetricCollection(Metric):
         *,
         horizons: Sequence[int] = (5, 15),
         steps: int | None = None,
-        metrics: Sequence[str] = METRIC_NAMES,
+        metrics: Sequence[str] | None = None,
         thresholds: Sequence[float] = DEFAULT_THRESHOLDS,
-        ap_thresholds: int = 200,
+        ap_thresholds: int | None = 200,
         empty_source: F.EmptySource = "zero",
         no_positive: F.NoPositive = "skip",
         ddof: int = 1,
@@ -114,21 +118,24 @@ class OGMMetricCollection(Metric):
         self.steps = int(steps)
         if not self.horizons and not self.steps:
             raise ConfigError(f"{name}: nothing to compute: no horizons and steps=0")
+        if metrics is None:
+            metrics = metric_names("study")
         metrics = [metrics] if isinstance(metrics, str) else list(metrics)
         for m in metrics:
-            if m not in METRIC_NAMES:
-                raise unknown_name("metric", m, METRIC_NAMES)
-        self.metric_names = tuple(m for m in METRIC_NAMES if m in set(metrics))
+            if m not in METRICS:
+                raise unknown_name("metric", m, list(METRICS))
+        self.metric_names = tuple(m for m in METRICS if m in set(metrics))
         if not self.metric_names:
-            raise ConfigError(f"{name}: metrics must name at least one of {list(METRIC_NAMES)}")
+            raise ConfigError(f"{name}: metrics must name at least one of {list(METRICS)}")
         self.thresholds = check_thresholds(name, thresholds)
-        if (
+        if ap_thresholds is not None and (
             isinstance(ap_thresholds, bool)
             or not isinstance(ap_thresholds, int)
             or ap_thresholds < 2
         ):
             raise ConfigError(
-                f"{name}: ap_thresholds must be an int >= 2 (binned AP); got {ap_thresholds!r}"
+                f"{name}: ap_thresholds must be an int >= 2 (binned AP) or None (exact AP); "
+                f"got {ap_thresholds!r}"
             )
         if empty_source not in ("zero", "penalty"):
             raise ConfigError(
@@ -139,33 +146,34 @@ class OGMMetricCollection(Metric):
         self.ddof = check_ddof(name, ddof)
         self.validate_args = bool(validate_args)
 
+        options = KernelOptions(self.thresholds, ap_thresholds, empty_source, no_positive)
         # kernels[m][c]: AP's positive threshold depends on the channel (occupancy vs binary).
-        self._kernels: dict[str, list[StatKernel]] = {}
-        for m in self.metric_names:
-            per_channel: list[StatKernel] = []
-            for ch in self.channels:
-                if m == "mse":
-                    per_channel.append(MSEStats())
-                elif m == "accuracy":
-                    per_channel.append(AccuracyStats(self.thresholds))
-                elif m == "is":
-                    per_channel.append(ImageSimilarityStats(self.thresholds, empty_source))
-                else:
-                    pos = self.thresholds[1] if ch == OCCUPANCY else SEMANTIC_POSITIVE_THRESHOLD
-                    per_channel.append(BinnedAPStats(ap_thresholds, pos, no_positive))
-            self._kernels[m] = per_channel
+        self._kernels: dict[str, list[StatKernel]] = {
+            m: [METRICS[m].kernel(options, ch) for ch in self.channels] for m in self.metric_names
+        }
+        self._slots = [slice(0, h) for h in self.horizons] + [
+            slice(t, t + 1) for t in range(self.steps)
+        ]
 
-        n_c, n_s = len(self.channels), len(self.horizons) + self.steps
+        n_c, n_s = len(self.channels), len(self._slots)
+        f64 = torch.float64
         for m in self.metric_names:
-            size = self._kernels[m][0].size
-            f64 = torch.float64
-            self.add_state(
-                f"{m}_total", torch.zeros(n_c, n_s, size, dtype=f64), dist_reduce_fx="sum"
-            )
+            kernel = self._kernels[m][0]
+            if kernel.additive:
+                self.add_state(
+                    f"{m}_total",
+                    torch.zeros(n_c, n_s, kernel.size, dtype=f64),
+                    dist_reduce_fx="sum",
+                )
             for part in ("sum", "sumsq", "count"):
                 self.add_state(
                     f"{m}_seq_{part}", torch.zeros(n_c, n_s, dtype=f64), dist_reduce_fx="sum"
                 )
+        self.keeps_grids = any(not self._kernels[m][0].additive for m in self.metric_names)
+        if self.keeps_grids:
+            # non-additive metrics (exact AP): the grids themselves, concatenated across ranks
+            self.add_state("kept_preds", [], dist_reduce_fx="cat")
+            self.add_state("kept_target", [], dist_reduce_fx="cat")
 
     @property
     def frames_needed(self) -> int:
@@ -199,25 +207,39 @@ class OGMMetricCollection(Metric):
             p, y = preds[:, :need, ci], target[:, :need, ci]
             for m in self.metric_names:
                 kernel = self._kernels[m][ci]
-                stats = kernel.grid_stats(p, y)  # (B, need, K)
-                parts = [stats[:, :h].sum(dim=1, keepdim=True) for h in self.horizons]
-                if self.steps:
-                    parts.append(stats[:, : self.steps])
-                per_seq = torch.cat(parts, dim=1)  # (B, horizons + steps, K)
-                getattr(self, f"{m}_total")[ci] += per_seq.sum(dim=0)
-                values = kernel.reduce(per_seq)  # (B, slots)
+                if kernel.additive:
+                    stats = kernel.grid_stats(p, y)  # (B, need, K)
+                    parts = [stats[:, sl].sum(dim=1) for sl in self._slots]
+                    per_seq = torch.stack(parts, dim=1)  # (B, slots, K)
+                    getattr(self, f"{m}_total")[ci] += per_seq.sum(dim=0)
+                    values = kernel.reduce(per_seq)  # (B, slots)
+                else:
+                    values = kernel.slot_values(p, y, self._slots)  # (B, slots)
                 ok = torch.isfinite(values)
                 v = torch.where(ok, values, torch.zeros_like(values))
                 getattr(self, f"{m}_seq_sum")[ci] += v.sum(dim=0)
                 getattr(self, f"{m}_seq_sumsq")[ci] += (v * v).sum(dim=0)
                 getattr(self, f"{m}_seq_count")[ci] += ok.sum(dim=0)
+        if self.keeps_grids:
+            self.kept_preds.append(preds[:, :need])
+            self.kept_target.append(target[:, :need])
+
+    def _pooled(self, m: str, ci: int) -> Tensor:
+        """``(slots,)`` value of metric ``m`` for channel ``ci`` over every grid seen."""
+        kernel = self._kernels[m][ci]
+        if kernel.additive:
+            return kernel.reduce(getattr(self, f"{m}_total")[ci])
+        preds, target = self.kept_preds, self.kept_target
+        # after a DDP sync the list states are already one concatenated tensor
+        preds = torch.cat(preds) if isinstance(preds, list) else preds
+        target = torch.cat(target) if isinstance(target, list) else target
+        return kernel.slot_values(preds[:, :, ci], target[:, :, ci], self._slots, pooled=True)
 
     def compute(self) -> Result:
         """Nested result (see class doc): ``{"horizons": {...}, "steps": {...}}``."""
         out: Result = {"horizons": {}, "steps": {}}
         n_h = len(self.horizons)
         for m in self.metric_names:
-            total = getattr(self, f"{m}_total")
             mean, std = mean_std(
                 getattr(self, f"{m}_seq_sum"),
                 getattr(self, f"{m}_seq_sumsq"),
@@ -226,7 +248,7 @@ class OGMMetricCollection(Metric):
             )
             count = getattr(self, f"{m}_seq_count")
             for ci, ch in enumerate(self.channels):
-                value = self._kernels[m][ci].reduce(total[ci])  # (slots,)
+                value = self._pooled(m, ci)  # (slots,)
                 for hi, h in enumerate(self.horizons):
                     out["horizons"][(h, ch, m)] = {
                         "mean": mean[ci, hi],
@@ -249,9 +271,9 @@ def build_metric_collection(
     horizons: Sequence[int] = (5, 15),
     per_step: bool = True,
     *,
-    metrics: Sequence[str] = METRIC_NAMES,
+    metrics: Sequence[str] | None = None,
     thresholds: Sequence[float] = DEFAULT_THRESHOLDS,
-    ap_thresholds: int = 200,
+    ap_thresholds: int | None = 200,
     empty_source: F.EmptySource = "zero",
     no_positive: F.NoPositive = "skip",
     ddof: int = 1,
@@ -265,9 +287,10 @@ def build_metric_collection(
             (names from :data:`ogm_lightning.channels.CHANNELS`).
         horizons: numbers of leading future frames averaged over (study: 5 and 15).
         per_step: also keep curves over the first ``max(horizons)`` steps.
-        metrics: subset of :data:`METRIC_NAMES` (validation may want cheap ones only).
+        metrics: registry names (:data:`~ogm_lightning.metrics.registry.METRICS`); ``None``:
+            the study table's metrics (validation may want cheap ones only).
         thresholds: ``(low, high)`` category thresholds for IS, Accuracy and occupancy AP.
-        ap_thresholds: number of AP bins.
+        ap_thresholds: number of AP bins; ``None``: exact AP (keeps every grid, small data only).
         empty_source, no_positive, ddof, validate_args: see :class:`OGMMetricCollection`.
         kwargs: torchmetrics ``Metric`` options (``dist_sync_on_step``, ``sync_on_compute``, ...).
 

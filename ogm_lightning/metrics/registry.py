@@ -1,0 +1,184 @@
+"""The one registry of metrics: everything the collection, the report, the horizon curves and the
+loggers need to know about a metric lives in its :class:`MetricInfo`.
+
+Adding a metric touches this file only: write its per-grid kernel (:mod:`._stats`) and its single
+metric class (:mod:`.grid_metrics`), then add a :class:`MetricInfo` to :data:`METRICS` (or call
+:func:`register_metric`). ``table`` says which default table shows it: ``"study"`` (the study's
+MSE / IS / AP / Accuracy table) or ``"extra"`` (further diagnostics, a second table).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+from torchmetrics import Metric
+
+from ogm_lightning.channels import OCCUPANCY
+from ogm_lightning.errors import ConfigError, unknown_name
+from ogm_lightning.metrics import functional as F
+from ogm_lightning.metrics._stats import (
+    AccuracyStats,
+    BinnedAPStats,
+    ExactAPStats,
+    ImageSimilarityStats,
+    MSEStats,
+    StatKernel,
+)
+from ogm_lightning.metrics.grid_metrics import MSE, Accuracy, AveragePrecision, ImageSimilarity
+
+__all__ = [
+    "HIGHER_IS_BETTER",
+    "METRICS",
+    "METRIC_NAMES",
+    "METRIC_TABLES",
+    "SEMANTIC_POSITIVE_THRESHOLD",
+    "KernelOptions",
+    "MetricInfo",
+    "metric_info",
+    "metric_names",
+    "register_metric",
+]
+
+METRIC_TABLES: tuple[str, ...] = ("study", "extra")
+"""The default tables a metric can belong to."""
+
+SEMANTIC_POSITIVE_THRESHOLD = 0.5
+"""A semantic channel is binary: its AP counts target >= 0.5 as positive."""
+
+
+@dataclass(frozen=True)
+class KernelOptions:
+    """The collection's options a kernel may read.
+
+    Attributes:
+        thresholds: ``(low, high)`` occupancy category thresholds.
+        ap_thresholds: AP bins (``None``: exact AP, every score stored).
+        empty_source: IS for a grid without occupied cells (see :func:`~.functional.image_similarity`).
+        no_positive: AP of a set without positive cells: ``"skip"`` (NaN) or ``"zero"``.
+    """
+
+    thresholds: tuple[float, float]
+    ap_thresholds: int | None
+    empty_source: F.EmptySource
+    no_positive: F.NoPositive
+
+
+KernelFactory = Callable[[KernelOptions, str], StatKernel]
+"""``(options, channel name) -> StatKernel`` (the channel matters for AP's positive threshold)."""
+
+
+@dataclass(frozen=True)
+class MetricInfo:
+    """One metric.
+
+    Attributes:
+        name: result key (``"mse"``), as in ``{(h, channel, name): stats}``.
+        metric_class: the single torchmetrics ``Metric`` (``update(preds, target)`` on grids).
+        kernel: builds the per-grid statistics the collection sums (:class:`KernelFactory`).
+        higher_is_better: direction (tables colour changes, plots put an arrow by it).
+        header: column label without the arrow, with the display scale (``"MSE (×10⁻²)"``).
+        scale: factor applied to the value for display (100 shows MSE in 10⁻² units).
+        digits: decimals shown.
+        long_name: name for plot axes (``"Image Similarity"``).
+        table: the default table it belongs to, one of :data:`METRIC_TABLES`.
+    """
+
+    name: str
+    metric_class: type[Metric]
+    kernel: KernelFactory
+    higher_is_better: bool
+    header: str
+    scale: float = 1.0
+    digits: int = 3
+    long_name: str = ""
+    table: str = "study"
+
+    @property
+    def label(self) -> str:
+        """Column label with the direction arrow, e.g. ``"MSE (×10⁻²) ↓"``."""
+        return f"{self.header} {'↑' if self.higher_is_better else '↓'}"
+
+    @property
+    def axis_label(self) -> str:
+        """Plot axis label: the long name with the direction arrow."""
+        return f"{self.long_name or self.header} {'↑' if self.higher_is_better else '↓'}"
+
+
+def _ap_kernel(opts: KernelOptions, channel: str) -> StatKernel:
+    positive = opts.thresholds[1] if channel == OCCUPANCY else SEMANTIC_POSITIVE_THRESHOLD
+    if opts.ap_thresholds is None:
+        return ExactAPStats(positive, opts.no_positive)
+    return BinnedAPStats(opts.ap_thresholds, positive, opts.no_positive)
+
+
+METRICS: dict[str, MetricInfo] = {}
+"""Registry: metric name -> :class:`MetricInfo`, in display order."""
+
+
+def register_metric(info: MetricInfo) -> MetricInfo:
+    """Add ``info`` to :data:`METRICS` (after the others in display order); returns it.
+
+    Raises:
+        ConfigError: a name already registered or an unknown ``table``.
+    """
+    if info.name in METRICS:
+        raise ConfigError(f"metric {info.name!r} is already registered")
+    if info.table not in METRIC_TABLES:
+        raise ConfigError(
+            f"metric {info.name!r}: table must be one of {METRIC_TABLES}, got {info.table!r}"
+        )
+    METRICS[info.name] = info
+    return info
+
+
+for _info in (
+    MetricInfo("mse", MSE, lambda o, c: MSEStats(), False, "MSE (×10⁻²)", 100.0, 2, "MSE"),
+    MetricInfo(
+        "is",
+        ImageSimilarity,
+        lambda o, c: ImageSimilarityStats(o.thresholds, o.empty_source),
+        False,
+        "IS",
+        long_name="Image Similarity",
+    ),
+    MetricInfo("ap", AveragePrecision, _ap_kernel, True, "AP", long_name="Average Precision"),
+    MetricInfo(
+        "accuracy",
+        Accuracy,
+        lambda o, c: AccuracyStats(o.thresholds),
+        True,
+        "Accuracy",
+        long_name="Accuracy",
+    ),
+):
+    register_metric(_info)
+
+
+def metric_names(table: str | None = "study") -> tuple[str, ...]:
+    """Registered names in display order: those of ``table``, or all with ``None``."""
+    if table is not None and table not in METRIC_TABLES:
+        raise unknown_name("metric table", table, METRIC_TABLES)
+    return tuple(n for n, i in METRICS.items() if table is None or i.table == table)
+
+
+def metric_info(name: str) -> MetricInfo:
+    """The entry of ``name``; an unknown name raises a ConfigError listing the valid ones."""
+    if name not in METRICS:
+        raise unknown_name("metric", name, list(METRICS))
+    return METRICS[name]
+
+
+def check_metric_names(names: Sequence[str], where: str) -> list[str]:
+    """``names`` if all registered, else a ConfigError naming ``where`` and the valid names."""
+    bad = [n for n in names if n not in METRICS]
+    if bad:
+        raise ConfigError(f"{where}: unknown metrics {bad}; valid names: {', '.join(METRICS)}")
+    return list(names)
+
+
+METRIC_NAMES: tuple[str, ...] = metric_names("study")
+"""The study table's metrics in column order (``mse, is, ap, accuracy``)."""
+
+HIGHER_IS_BETTER: dict[str, bool] = {n: i.higher_is_better for n, i in METRICS.items()}
+"""Direction of every metric registered in this file (read :data:`METRICS` for later ones)."""
