@@ -5,6 +5,7 @@ names the classes once.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -128,6 +129,27 @@ def check_heads(heads: Sequence[HeadConfig]) -> None:
         if h.class_balance is not None and not 0.0 <= h.class_balance < 1.0:
             raise ConfigError(f"{where}: class_balance β must lie in [0, 1), got {h.class_balance}")
         h.spec().check(where)
+
+
+def head_slices(heads: Sequence[HeadConfig]) -> list[slice]:
+    """Each head's slice of the ``C_target`` axis (heads' channels concatenated in order)."""
+    out, start = [], 0
+    for h in heads:
+        out.append(slice(start, start + len(h.channels)))
+        start += len(h.channels)
+    return out
+
+
+def as_dataclass(cls: type, value: Any) -> Any:
+    """``value`` as an instance of the dataclass ``cls`` when it is a mapping (checkpoints written
+    by the CLI hold configs as plain mappings), else unchanged; unknown fields are an error."""
+    if isinstance(value, dict):
+        fields = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(value) - fields)
+        if unknown:
+            raise ConfigError(f"{cls.__name__}: unknown fields {unknown}; valid: {sorted(fields)}")
+        return cls(**value)
+    return value
 
 
 def head_channels(heads: Sequence[HeadConfig]) -> list[str]:

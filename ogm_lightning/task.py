@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from pathlib import Path
 from typing import Any
@@ -13,7 +12,14 @@ from torch import Tensor, nn
 
 from ogm_lightning.channels import OCCUPANCY, channel_indices
 from ogm_lightning.errors import ConfigError, DataError
-from ogm_lightning.heads import HeadConfig, check_heads, default_heads, head_channels
+from ogm_lightning.heads import (
+    HeadConfig,
+    as_dataclass,
+    check_heads,
+    default_heads,
+    head_channels,
+    head_slices,
+)
 from ogm_lightning.losses import BCELoss, HeadBalance, head_balance
 from ogm_lightning.metrics import MSE, build_metric_collection
 from ogm_lightning.models import BackboneConfig, ScheduledSampling, build_network
@@ -21,17 +27,6 @@ from ogm_lightning.models import BackboneConfig, ScheduledSampling, build_networ
 LOSS_FRAMES = ("all", "future")
 
 __all__ = ["LOSS_FRAMES", "BackboneConfig", "OGMTask", "build_network"]
-
-
-def _as_dataclass(cls: type, value: Any) -> Any:
-    """``value`` as an instance of the dataclass ``cls`` (from a mapping), or unchanged."""
-    if isinstance(value, dict):
-        fields = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(value) - fields)
-        if unknown:
-            raise ConfigError(f"{cls.__name__}: unknown fields {unknown}; valid: {sorted(fields)}")
-        return cls(**value)
-    return value
 
 
 class OGMTask(L.LightningModule):
@@ -76,9 +71,9 @@ class OGMTask(L.LightningModule):
     ) -> None:
         super().__init__()
         # Checkpoints written by the CLI hold these as plain mappings: accept both forms.
-        self.backbone_cfg = _as_dataclass(BackboneConfig, backbone) or BackboneConfig()
+        self.backbone_cfg = as_dataclass(BackboneConfig, backbone) or BackboneConfig()
         self.head_cfgs = (
-            [_as_dataclass(HeadConfig, h) for h in heads] if heads is not None else default_heads()
+            [as_dataclass(HeadConfig, h) for h in heads] if heads is not None else default_heads()
         )
         check_heads(self.head_cfgs)
         self.input_channels = list(input_channels or ["occupancy"])
@@ -92,7 +87,7 @@ class OGMTask(L.LightningModule):
         if lr <= 0 or not 0 < lr_decay <= 1:
             raise ConfigError("model.lr must be > 0 and model.lr_decay in (0, 1]")
         self.context, self.horizon, self.loss_frames = context, horizon, loss_frames
-        self.sampling = _as_dataclass(ScheduledSampling, sampling) or ScheduledSampling()
+        self.sampling = as_dataclass(ScheduledSampling, sampling) or ScheduledSampling()
         self.lr, self.lr_decay, self.weight_decay = lr, lr_decay, weight_decay
         self.test_horizons = sorted(test_horizons or [5, 15])
         self.test_baseline = test_baseline
@@ -109,11 +104,7 @@ class OGMTask(L.LightningModule):
         self.losses = nn.ModuleList(
             h.build_loss(f"model.heads[{i}] ({h.name})") for i, h in enumerate(self.head_cfgs)
         )
-        bounds, start = [], 0
-        for h in self.head_cfgs:
-            bounds.append((start, start + len(h.channels)))
-            start += len(h.channels)
-        self.head_slices = [slice(a, b) for a, b in bounds]
+        self.head_slices = head_slices(self.head_cfgs)
         # Filled from the data set's class counts in setup() when class balance is asked for.
         self._balance: list[HeadBalance | None] = [None] * len(self.head_cfgs)
         self.val_mse = nn.ModuleList(MSE() for _ in range(horizon))
@@ -189,38 +180,33 @@ class OGMTask(L.LightningModule):
             total = total + h.weight * value
         return total, parts
 
+    def _log_loss(
+        self, stage: str, loss: Tensor, parts: dict[str, Tensor], bs: int, **kw: Any
+    ) -> None:
+        """``{stage}/loss`` and, with several heads, ``{stage}/loss_{head}``."""
+        self.log(f"{stage}/loss", loss, prog_bar=True, batch_size=bs, **kw)
+        for name, v in parts.items() if len(parts) > 1 else ():
+            self.log(f"{stage}/loss_{name}", v, batch_size=bs, **kw)
+
     def training_step(self, batch: tuple[Tensor, Tensor], batch_idx: int) -> Tensor:
         inputs, target = batch
+        b, t = inputs.shape[:2]
         mask = None
         if not self.observes_targets:
-            mask = self.sampling.mask(
-                inputs.shape[0],
-                inputs.shape[1],
-                self.context,
-                self.global_step,
-                device=inputs.device,
-            )
+            mask = self.sampling.mask(b, t, self.context, self.global_step, device=inputs.device)
         preds, logits = self(inputs, targets=target, sampling_mask=mask)
         loss, parts = self.compute_loss(preds, logits, target[:, 1:])
-        bs = inputs.shape[0]
-        self.log("train/loss", loss, prog_bar=True, batch_size=bs)
-        if len(parts) > 1:
-            for name, v in parts.items():
-                self.log(f"train/loss_{name}", v, batch_size=bs)
-        self.log("train/teacher_prob", self.sampling.future_prob(self.global_step), batch_size=bs)
+        self._log_loss("train", loss, parts, b)
+        self.log("train/teacher_prob", self.sampling.future_prob(self.global_step), batch_size=b)
         if self._trainer is not None and self.trainer.optimizers:
-            self.log("train/lr", self.trainer.optimizers[0].param_groups[0]["lr"], batch_size=bs)
+            self.log("train/lr", self.trainer.optimizers[0].param_groups[0]["lr"], batch_size=b)
         return loss
 
     def validation_step(self, batch: tuple[Tensor, Tensor], batch_idx: int) -> None:
         inputs, target = batch
         preds, logits = self(inputs, targets=target)
         loss, parts = self.compute_loss(preds, logits, target[:, 1:])
-        bs = inputs.shape[0]
-        self.log("val/loss", loss, prog_bar=True, batch_size=bs, sync_dist=True)
-        for name, v in parts.items():
-            if len(parts) > 1:
-                self.log(f"val/loss_{name}", v, batch_size=bs, sync_dist=True)
+        self._log_loss("val", loss, parts, inputs.shape[0], sync_dist=True)
         k = self.target_channels.index(OCCUPANCY) if OCCUPANCY in self.target_channels else 0
         fut_p = preds[:, self.context - 1 :, k].clamp(0, 1)
         fut_t = target[:, self.context :, k]
@@ -241,13 +227,14 @@ class OGMTask(L.LightningModule):
 
     # ------------------------------------------------------------------ test: the study's table
     def on_test_start(self) -> None:
-        self.test_metrics = build_metric_collection(
-            self.target_channels, horizons=self.test_horizons, ap_thresholds=self.ap_thresholds
-        ).to(self.device)
-        if self.test_baseline and not self.observes_targets:
-            self.baseline_metrics = build_metric_collection(
+        def collection() -> nn.Module:
+            return build_metric_collection(
                 self.target_channels, horizons=self.test_horizons, ap_thresholds=self.ap_thresholds
             ).to(self.device)
+
+        self.test_metrics = collection()
+        if self.test_baseline and not self.observes_targets:
+            self.baseline_metrics = collection()
 
     def test_step(self, batch: tuple[Tensor, Tensor], batch_idx: int) -> None:
         inputs, target = batch

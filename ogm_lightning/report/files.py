@@ -1,0 +1,231 @@
+"""A run's tables on disk: print, write, read back, and join several runs into a comparison."""
+
+from __future__ import annotations
+
+import csv
+import math
+import sys
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any, TextIO
+
+from ogm_lightning.errors import ConfigError, DataError
+from ogm_lightning.metrics.registry import METRICS
+from ogm_lightning.report.table import (
+    COMPARISON_STEM,
+    CURVES_COLUMNS,
+    CURVES_CSV,
+    TABLE_STEM,
+    TABLE_SUBDIR,
+    MetricTable,
+    Result,
+    TableRow,
+    _float,
+    _metric_order,
+)
+from ogm_lightning.tables import csv_text
+
+# -------------------------------------------------------------------- output
+
+
+def print_table(
+    table: MetricTable, *, title: str | None = None, file: TextIO | None = None
+) -> None:
+    """Print ``table``: a rich table on an interactive terminal, plain text otherwise (logs and
+    pipes keep every cell on one line)."""
+    out = file or sys.stdout
+    if out.isatty():
+        from rich.console import Console
+
+        Console(file=out).print(table.to_rich(title=title))
+        return
+    if title:
+        out.write(f"{title}\n")
+    out.write(table.to_text())
+
+
+def write_table(table: MetricTable, directory: str | Path, *, stem: str = TABLE_STEM) -> list[Path]:
+    """Write ``{stem}.csv`` and ``{stem}.md`` into ``directory`` (created); returns both paths."""
+    out = Path(directory)
+    out.mkdir(parents=True, exist_ok=True)
+    csv_path, md_path = out / f"{stem}.csv", out / f"{stem}.md"
+    csv_path.write_text(table.to_csv(), encoding="utf-8")
+    md_path.write_text(table.to_markdown(), encoding="utf-8")
+    return [csv_path, md_path]
+
+
+def curves_csv(results: Mapping[str, Result] | Result) -> str:
+    """Per-step curves as CSV: ``run, channel, metric, step, mean, std, value, n`` (step from 1)."""
+    named: Mapping[str, Result] = {"": results} if "horizons" in results else results  # type: ignore[assignment,dict-item]
+    rows: list[list[Any]] = []
+    for run, result in named.items():
+        for (ch, m), s in result.get("steps", {}).items():
+            means = [_float(v) for v in s["mean"]]
+            stds = [_float(v) for v in s["std"]]
+            values = [_float(v) for v in s.get("value", s["mean"])]
+            counts = [int(_float(v)) for v in s.get("n", [0] * len(means))]
+            for t, (mean, std, value, n) in enumerate(zip(means, stds, values, counts)):
+                rows.append([run, ch, m, t + 1, mean, std, value, n])
+    return csv_text(CURVES_COLUMNS, rows)
+
+
+def write_curves(results: Mapping[str, Result] | Result, directory: str | Path) -> Path:
+    """Write :func:`curves_csv` as ``curves.csv`` into ``directory`` (created)."""
+    out = Path(directory)
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / CURVES_CSV
+    path.write_text(curves_csv(results), encoding="utf-8")
+    return path
+
+
+# -------------------------------------------------------------------- reading and joining
+
+
+def find_table(path: str | Path) -> Path:
+    """The CSV of a run: ``path`` itself if a file, else ``path/metrics.csv`` or
+    ``path/tables/metrics.csv``. Raises :class:`DataError` naming the places looked at."""
+    p = Path(path)
+    if p.is_file():
+        return p
+    candidates = [p / f"{TABLE_STEM}.csv", p / TABLE_SUBDIR / f"{TABLE_STEM}.csv"]
+    for c in candidates:
+        if c.is_file():
+            return c
+    raise DataError(
+        f"no metrics table for run {p}: looked for {', '.join(str(c) for c in candidates)} "
+        "(written at the end of `test`)"
+    )
+
+
+def read_table(path: str | Path) -> MetricTable:
+    """Read a table written by :func:`write_table` (a run directory or the CSV file itself).
+
+    Raises:
+        DataError: no table, or a CSV without the expected columns / numbers.
+    """
+    p = find_table(path)
+    with p.open(newline="", encoding="utf-8") as fh:
+        reader = csv.DictReader(fh)
+        fields = reader.fieldnames or []
+        missing = [c for c in ("run", "horizon", "channel") if c not in fields]
+        if missing:
+            raise DataError(f"{p}: missing column(s) {missing}; found {fields}")
+        metrics = tuple(m for m in METRICS if f"{m}_mean" in fields and f"{m}_std" in fields)
+        rows = []
+        for i, line in enumerate(reader, start=2):
+            try:
+                stats = {
+                    m: (
+                        float(line[f"{m}_mean"]),
+                        float(line[f"{m}_std"]),
+                        int(line.get(f"{m}_n") or 0),
+                    )
+                    for m in metrics
+                }
+                rows.append(TableRow(int(line["horizon"]), line["channel"], stats, line["run"]))
+            except (TypeError, ValueError) as err:
+                raise DataError(f"{p}, line {i}: {err}") from None
+    return MetricTable(rows, metrics=metrics)
+
+
+def _default_name(path: str | Path) -> str:
+    p = Path(path)
+    if p.is_file():
+        p = p.parent
+    if p.name == TABLE_SUBDIR:
+        p = p.parent
+    return p.resolve().name
+
+
+def join_reports(
+    run_dirs: Sequence[str | Path],
+    names: Sequence[str] | None = None,
+    baseline: str | int | None = None,
+    *,
+    out_dir: str | Path | None = None,
+    metrics: Sequence[str] | None = None,
+) -> MetricTable:
+    """Join the tables of several runs into one comparison against a baseline run.
+
+    Labels: the first run of each table is called by its name (``names[i]``, default the run
+    directory's name); further runs of the same table (e.g. the Persistence baseline that `test`
+    evaluates next to the model) are called ``"{name}/{their label}"``.
+
+    Args:
+        run_dirs: run directories (``metrics.csv`` in them or in their ``tables/``) or CSV files.
+        names: one label per run; default each run directory's name. Empty = default.
+        baseline: the reference run, by label (e.g. ``"l1"`` or ``"l1/persistence"``) or by
+            index into ``run_dirs``; default the first run.
+        out_dir: if given, also write ``comparison.csv`` and ``comparison.md`` there.
+        metrics: column subset; default the metrics every run has.
+
+    Returns:
+        a :class:`MetricTable` (``str()`` renders it as text) with ``baseline`` set, rows ordered
+        by horizon, channel, then run, and ``row.change[m]`` =
+        ``100 * (mean - baseline mean) / |baseline mean|`` at the same horizon and channel
+        (``None`` for the baseline itself, or when the baseline has no such row or a zero or
+        non-finite mean).
+
+    Raises:
+        ConfigError: names of the wrong length or repeated, unknown baseline, unknown metric.
+        DataError: a run without a readable table.
+    """
+    if not run_dirs:
+        raise ConfigError("report: give at least one run directory")
+    if not names:
+        names = [_default_name(d) for d in run_dirs]
+    names = [str(n) for n in names]
+    if len(names) != len(run_dirs):
+        raise ConfigError(f"report: {len(names)} names for {len(run_dirs)} runs")
+    if len(set(names)) != len(names):
+        raise ConfigError(f"report: run names must be distinct; got {names} (pass --names)")
+
+    tables = [read_table(d) for d in run_dirs]
+    rows: list[TableRow] = []
+    labels: list[str] = []
+    for name, table in zip(names, tables):
+        runs = table.runs
+        for r in table.entries:
+            label = name if r.run == runs[0] else f"{name}/{r.run}"
+            if label not in labels:
+                labels.append(label)
+            rows.append(TableRow(r.horizon, r.channel, dict(r.stats), label))
+
+    if baseline is None:
+        base = labels[0]
+    elif isinstance(baseline, int) and not isinstance(baseline, bool):
+        if not -len(names) <= baseline < len(names):
+            raise ConfigError(
+                f"report: baseline index {baseline} out of range for {len(names)} runs"
+            )
+        base = names[baseline]
+    elif str(baseline) in labels:
+        base = str(baseline)
+    else:
+        raise ConfigError(f"report: unknown baseline {baseline!r}; runs: {', '.join(labels)}")
+
+    common = [m for m in METRICS if all(m in t.metrics for t in tables)]
+    order = _metric_order(metrics, set(common))
+    for m in order:
+        if m not in common:
+            raise ConfigError(f"report: metric {m!r} missing in some runs; common: {common}")
+
+    reference = {(r.horizon, r.channel): r for r in rows if r.run == base}
+    for r in rows:
+        ref = reference.get((r.horizon, r.channel))
+        r.change = {m: None if r.run == base else _change(r, ref, m) for m in order}
+    channel_order = list(dict.fromkeys(r.channel for r in rows))
+    rows.sort(key=lambda r: (r.horizon, channel_order.index(r.channel), labels.index(r.run)))
+    result = MetricTable(rows, metrics=order, baseline=base)
+    if out_dir is not None:
+        write_table(result, out_dir, stem=COMPARISON_STEM)
+    return result
+
+
+def _change(row: TableRow, ref: TableRow | None, metric: str) -> float | None:
+    if ref is None or metric not in ref.stats or metric not in row.stats:
+        return None
+    base, value = ref.stats[metric][0], row.stats[metric][0]
+    if not (math.isfinite(base) and math.isfinite(value)) or base == 0:
+        return None
+    return 100.0 * (value - base) / abs(base)
