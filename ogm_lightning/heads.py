@@ -60,11 +60,15 @@ class HeadConfig:
                 occupancy channel (a per-cell weight) with a frame-level loss (ssim, sinkhorn).
         """
         where = where or f"model.heads ({self.name})"
-        spec = load_loss_file(self.loss) if _is_loss_file(self.loss) else self.loss
+        try:
+            spec = load_loss_file(self.loss) if _is_loss_file(self.loss) else self.loss
+        except ConfigError as e:
+            raise ConfigError(f"{where}: loss: {e}") from None
         if not isinstance(spec, (str, Mapping, list, nn.Module)):
             raise ConfigError(f"{where}: loss must be a name, a mapping or a list, got {spec!r}")
+        spec = _with_logits(spec, self.activation, where)
         try:
-            loss = build_loss(_with_logits(spec, self.activation, where))
+            loss = build_loss(spec)
         except ConfigError as e:
             raise ConfigError(f"{where}: {e}") from None
         if not isinstance(loss, BCELoss) and any(
