@@ -66,7 +66,7 @@ def test_the_study_entries() -> None:
 
 
 def test_one_entry_reaches_the_collection_and_the_report(mae_registered) -> None:
-    assert metric_names("extra") == ("mae",)
+    assert metric_names("extra") == ("mae",) and HIGHER_IS_BETTER["mae"] is False
     assert "mae" not in metric_names("study")
     g = torch.Generator().manual_seed(0)
     preds, target = torch.rand(3, 4, 1, 6, 5, generator=g), torch.rand(3, 4, 1, 6, 5, generator=g)

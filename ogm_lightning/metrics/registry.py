@@ -9,7 +9,7 @@ MSE / IS / AP / Accuracy table) or ``"extra"`` (further diagnostics, a second ta
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 
 from torchmetrics import Metric
@@ -180,5 +180,22 @@ def check_metric_names(names: Sequence[str], where: str) -> list[str]:
 METRIC_NAMES: tuple[str, ...] = metric_names("study")
 """The study table's metrics in column order (``mse, is, ap, accuracy``)."""
 
-HIGHER_IS_BETTER: dict[str, bool] = {n: i.higher_is_better for n, i in METRICS.items()}
-"""Direction of every metric registered in this file (read :data:`METRICS` for later ones)."""
+
+class _Directions(Mapping[str, bool]):
+    """Live view ``name -> higher_is_better`` of :data:`METRICS` (later registrations included)."""
+
+    def __getitem__(self, name: str) -> bool:
+        return METRICS[name].higher_is_better
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(METRICS)
+
+    def __len__(self) -> int:
+        return len(METRICS)
+
+    def __repr__(self) -> str:
+        return repr(dict(self))
+
+
+HIGHER_IS_BETTER: Mapping[str, bool] = _Directions()
+"""Direction of every registered metric, read from :data:`METRICS`."""
