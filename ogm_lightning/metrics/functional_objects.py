@@ -1,0 +1,272 @@
+"""Per-grid kernels of the object, blur, soft-IoU and calibration metrics (pure torch + scipy).
+
+Every function takes grids ``(N, H, W)`` (or ``(..., H, W)`` where stated) with values in [0, 1]
+that the caller has already checked, and returns **additive** per-grid statistics (float64): sums
+and counts that can be added over grids, sequences, horizons and DDP ranks without loss.
+
+Connected components (8-connectivity, one grid at a time, never across grids) come from a kept
+library: ``scipy.ndimage.label`` on the CPU, or kornia's exact block union-find
+(``kornia.contrib.connected_components_union_find``) on the tensor's device. ``backend="auto"``
+picks scipy for CPU tensors and kornia for CUDA tensors (no host copy); see
+``benchmarks/bench_new_metrics.py`` for the timings behind that choice.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Literal
+
+import numpy as np
+import torch
+import torch.nn.functional as TF
+from torch import Tensor
+
+from ogm_lightning.errors import ConfigError
+
+Backend = Literal["auto", "scipy", "kornia"]
+BACKENDS: tuple[str, ...] = ("auto", "scipy", "kornia")
+
+_F64 = torch.float64
+_LN2 = math.log(2.0)
+
+# scipy structure: 8-connected inside a grid (the middle plane), no link between grids.
+_STRUCTURE_8 = np.zeros((3, 3, 3), dtype=bool)
+_STRUCTURE_8[1] = True
+
+
+def check_backend(name: str, backend: str) -> str:
+    """Validate a connected-components backend name (one of :data:`BACKENDS`)."""
+    if backend not in BACKENDS:
+        raise ConfigError(f"{name}: backend must be one of {list(BACKENDS)}; got {backend!r}")
+    return backend
+
+
+def resolve_backend(backend: str, device: torch.device) -> str:
+    """``"auto"`` -> ``"scipy"`` on CPU, ``"kornia"`` on any other device; else unchanged."""
+    if backend != "auto":
+        return backend
+    return "scipy" if device.type == "cpu" else "kornia"
+
+
+def label_components(mask: Tensor, backend: Backend = "auto") -> Tensor:
+    """Label the 8-connected components of every grid of a stack of boolean masks.
+
+    Args:
+        mask: ``(N, H, W)`` bool.
+        backend: ``"scipy"`` (``ndimage.label``, runs on the CPU: a CUDA mask is copied to the
+            host), ``"kornia"`` (exact union-find on the mask's device) or ``"auto"``.
+
+    Returns:
+        ``(N, H, W)`` int64 labels on the device of ``mask``: 0 is background, every component of
+        every grid has its own positive label (labels are unique across the whole stack, not
+        necessarily contiguous).
+    """
+    backend = resolve_backend(backend, mask.device)
+    if backend == "scipy":
+        from scipy import ndimage
+
+        labels, _ = ndimage.label(mask.detach().cpu().numpy(), structure=_STRUCTURE_8)
+        return torch.from_numpy(labels.astype(np.int64, copy=False)).to(mask.device)
+    try:
+        from kornia.contrib import connected_components_union_find
+    except ImportError as err:  # an old kornia without the exact labelling
+        raise ConfigError(
+            "connected components: backend 'kornia' needs kornia.contrib."
+            f"connected_components_union_find (kornia >= 0.8); {err}. Use backend='scipy'."
+        ) from None
+    return connected_components_union_find(mask[:, None]).reshape(mask.shape)
+
+
+def component_table(labels: Tensor, hit: Tensor | None = None) -> tuple[Tensor, Tensor, Tensor]:
+    """Per-component size, hit count and grid index from a labelled stack.
+
+    Args:
+        labels: ``(N, H, W)`` int64 from :func:`label_components`.
+        hit: optional ``(N, H, W)`` bool; the hits of a component are its cells where ``hit``.
+
+    Returns:
+        ``(size, hits, grid)``, each ``(n_components,)``: cells of the component (int64), hit
+        cells of the component (int64; zeros without ``hit``) and the index in ``[0, N)`` of the
+        grid that holds it (int64). Components appear in increasing label order.
+    """
+    cells = labels.shape[-2] * labels.shape[-1]
+    flat = labels.reshape(-1)
+    idx = torch.nonzero(flat, as_tuple=True)[0]
+    lab = flat[idx]
+    _, inverse = torch.unique(lab, return_inverse=True)
+    n = int(inverse.max()) + 1 if inverse.numel() else 0
+    size = torch.bincount(inverse, minlength=n)
+    if hit is None:
+        hits = torch.zeros_like(size)
+    else:
+        hits = torch.bincount(inverse[hit.reshape(-1)[idx]], minlength=n)
+    grid = torch.zeros(n, dtype=torch.int64, device=labels.device)
+    grid.scatter_(0, inverse, idx // cells)
+    return size, hits, grid
+
+
+def dilate(mask: Tensor, tolerance: int) -> Tensor:
+    """Chebyshev dilation of ``(N, H, W)`` bool masks by ``tolerance`` cells (0: unchanged).
+
+    A cell is set when a set cell lies within ``tolerance`` cells in both row and column (a
+    ``(2 tolerance + 1)`` square max filter; cells outside the grid count as unset).
+    """
+    if tolerance == 0:
+        return mask
+    k = 2 * tolerance + 1
+    out = TF.max_pool2d(mask[:, None].to(torch.float32), k, stride=1, padding=tolerance)
+    return out[:, 0] > 0.5
+
+
+def object_recall_counts(
+    gt_masks: Tensor,
+    pred_occupied: Tensor,
+    *,
+    tolerance: int,
+    min_fraction: float,
+    size_edges: tuple[int, ...],
+    backend: Backend = "auto",
+) -> Tensor:
+    """Ground-truth objects and kept objects per grid, class and size bucket.
+
+    An object is a connected component (8-connectivity) of a class mask. It is *kept* when at
+    least ``min_fraction`` of its cells have a predicted occupied cell within ``tolerance`` cells
+    (Chebyshev), i.e. when ``hits >= min_fraction * size`` on the dilated prediction.
+
+    Args:
+        gt_masks: ``(N, K, H, W)`` bool, one mask per class.
+        pred_occupied: ``(N, H, W)`` bool, predicted occupied cells.
+        tolerance: dilation radius in cells, >= 0.
+        min_fraction: share of an object's cells that must be covered, in (0, 1].
+        size_edges: increasing bucket upper bounds in cells: bucket ``j`` holds sizes in
+            ``(edges[j-1], edges[j]]``, the last bucket everything above ``edges[-1]``.
+        backend: connected-components backend (:func:`label_components`).
+
+    Returns:
+        ``(N, K, len(size_edges) + 1, 2)`` float64: ``[kept objects, objects]``.
+    """
+    n, k, h, w = gt_masks.shape
+    n_b = len(size_edges) + 1
+    covered = dilate(pred_occupied, tolerance)
+    flat_masks = gt_masks.reshape(n * k, h, w)
+    labels = label_components(flat_masks, backend)
+    hit = flat_masks & covered.repeat_interleave(k, dim=0)
+    size, hits, grid = component_table(labels, hit)
+    edges = torch.tensor(size_edges, dtype=size.dtype, device=size.device)
+    bucket = torch.bucketize(size, edges)  # size <= edges[j] -> j
+    # The tiny slack keeps e.g. 2 of 4 cells at min_fraction 0.5 kept despite float rounding.
+    kept = hits.to(_F64) >= min_fraction * size.to(_F64) - 1e-9
+    key = grid * n_b + bucket  # grid runs over N*K (grid-major, class-minor)
+    total = torch.bincount(key, minlength=n * k * n_b).to(_F64)
+    kept_n = torch.bincount(key, weights=kept.to(_F64), minlength=n * k * n_b)
+    out = torch.stack((kept_n, total), dim=-1).reshape(n, k, n_b, 2)
+    return out.to(gt_masks.device)
+
+
+def object_precision_counts(
+    pred_occupied: Tensor,
+    gt_occupied: Tensor,
+    *,
+    tolerance: int,
+    backend: Backend = "auto",
+) -> Tensor:
+    """Predicted objects and those that match a ground-truth occupied cell, per grid.
+
+    A predicted object (8-connected component of ``pred_occupied``) *matches* when at least one
+    of its cells has a ground-truth occupied cell within ``tolerance`` cells; otherwise it is a
+    hallucination.
+
+    Args:
+        pred_occupied, gt_occupied: ``(N, H, W)`` bool.
+        tolerance: dilation radius in cells, >= 0.
+        backend: connected-components backend.
+
+    Returns:
+        ``(N, 2)`` float64: ``[matched predicted objects, predicted objects]``.
+    """
+    n = pred_occupied.shape[0]
+    labels = label_components(pred_occupied, backend)
+    hit = pred_occupied & dilate(gt_occupied, tolerance)
+    _, hits, grid = component_table(labels, hit)
+    total = torch.bincount(grid, minlength=n).to(_F64)
+    matched = torch.bincount(grid, weights=(hits > 0).to(_F64), minlength=n)
+    return torch.stack((matched, total), dim=-1).to(pred_occupied.device)
+
+
+def certain_mask(target: Tensor, thresholds: tuple[float, float]) -> Tensor:
+    """Cells whose ground truth is certain: free (``< low``) or occupied (``>= high``)."""
+    low, high = thresholds
+    return (target < low) | (target >= high)
+
+
+def binary_entropy_bits(p: Tensor) -> Tensor:
+    """``H(p) = -p log2 p - (1 - p) log2 (1 - p)`` in bits (``0 log 0 = 0``): 0 at 0 and 1, 1 at 0.5."""
+    return -(torch.special.xlogy(p, p) + torch.special.xlogy(1 - p, 1 - p)) / _LN2
+
+
+def _cell_sum(x: Tensor) -> Tensor:
+    return x.sum(dim=(-2, -1), dtype=_F64)
+
+
+def blur_counts(preds: Tensor, target: Tensor, thresholds: tuple[float, float]) -> Tensor:
+    """``(..., H, W)`` x2 -> ``(..., 2)``: ``[certain cells predicted unknown, certain cells]``.
+
+    A certain cell (ground truth free or occupied) is *blurred* when its prediction lies in the
+    unknown band ``[low, high)``.
+    """
+    low, high = thresholds
+    certain = certain_mask(target, thresholds)
+    blurred = certain & (preds >= low) & (preds < high)
+    return torch.stack((_cell_sum(blurred), _cell_sum(certain)), dim=-1)
+
+
+def entropy_sums(preds: Tensor, target: Tensor, thresholds: tuple[float, float]) -> Tensor:
+    """``(..., H, W)`` x2 -> ``(..., 2)``: ``[sum of H(pred) on certain cells, certain cells]``."""
+    certain = certain_mask(target, thresholds)
+    ent = torch.where(certain, binary_entropy_bits(preds), torch.zeros_like(preds))
+    return torch.stack((_cell_sum(ent), _cell_sum(certain)), dim=-1)
+
+
+def soft_iou_sums(preds: Tensor, target: Tensor) -> Tensor:
+    """``(..., H, W)`` x2 -> ``(..., 2)``: ``[sum p g, sum (p + g - p g)]`` (soft intersection, union)."""
+    pg = preds * target
+    return torch.stack((_cell_sum(pg), _cell_sum(preds + target - pg)), dim=-1)
+
+
+def calibration_bins(
+    preds: Tensor, target: Tensor, thresholds: tuple[float, float], n_bins: int
+) -> Tensor:
+    """Reliability histogram of the occupancy probability on certain cells.
+
+    Bin ``j`` holds ``p`` in ``[j / n_bins, (j + 1) / n_bins)``; ``p = 1`` falls in the last bin.
+    The label of a certain cell is 1 when its ground truth is occupied (``>= high``), 0 when free.
+
+    Args:
+        preds, target: ``(..., H, W)``.
+        thresholds: ``(low, high)`` categories of the ground truth.
+        n_bins: number of equal-width bins.
+
+    Returns:
+        ``(..., 3, n_bins)`` float64: rows ``[cells, sum of p, sum of labels]`` per bin.
+    """
+    lead = preds.shape[:-2]
+    p = preds.reshape(-1, preds.shape[-2] * preds.shape[-1])
+    y = target.reshape(p.shape)
+    certain = certain_mask(y, thresholds)
+    label = y >= thresholds[1]
+    idx = (p * n_bins).to(torch.int64).clamp_(0, n_bins - 1)
+    c = certain.to(_F64)
+    src = torch.stack((c, c * p.to(_F64), c * label.to(_F64)), dim=1)  # (G, 3, cells)
+    out = torch.zeros(p.shape[0], 3, n_bins, dtype=_F64, device=p.device)
+    out.scatter_add_(2, idx[:, None, :].expand(-1, 3, -1), src)
+    return out.reshape(*lead, 3, n_bins)
+
+
+def ece_from_bins(bins: Tensor) -> Tensor:
+    """``(..., 3, n_bins)`` summed histograms -> ``(...)`` ECE = ``sum_j |S_p,j - S_y,j| / N``.
+
+    Equal to ``sum_j (n_j / N) |conf_j - acc_j|``; NaN when there is no certain cell.
+    """
+    count = bins[..., 0, :].sum(dim=-1)
+    gap = (bins[..., 1, :] - bins[..., 2, :]).abs().sum(dim=-1)
+    return torch.where(count > 0, gap / count.clamp_min(1), torch.full_like(count, float("nan")))
