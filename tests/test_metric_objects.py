@@ -104,12 +104,14 @@ def test_diagonal_touch_is_one_component(backend: str) -> None:
     m = torch.zeros(1, 6, 6, dtype=torch.bool)
     m[0, 1, 1] = m[0, 2, 2] = m[0, 3, 3] = True  # a diagonal chain
     m[0, 0, 5] = True  # a separate cell
-    size, _, grid = component_table(label_components(m, backend))
+    labels, n = label_components(m, backend)
+    assert n == 2 and sorted(labels.unique().tolist()) == [0, 1, 2]
+    size, _, grid = component_table(labels, n)
     assert sorted(size.tolist()) == [1, 3] and grid.tolist() == [0, 0]
     # Components never run across grids of the stack.
     two = torch.zeros(2, 4, 4, dtype=torch.bool)
     two[:, 1:3, 1:3] = True
-    size, _, grid = component_table(label_components(two, backend))
+    size, _, grid = component_table(*label_components(two, backend))
     assert size.tolist() == [4, 4] and sorted(grid.tolist()) == [0, 1]
 
 

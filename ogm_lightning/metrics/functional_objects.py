@@ -18,7 +18,6 @@ from typing import Literal
 
 import numpy as np
 import torch
-import torch.nn.functional as TF
 from torch import Tensor
 
 from ogm_lightning.errors import ConfigError
@@ -48,7 +47,7 @@ def resolve_backend(backend: str, device: torch.device) -> str:
     return "scipy" if device.type == "cpu" else "kornia"
 
 
-def label_components(mask: Tensor, backend: Backend = "auto") -> Tensor:
+def label_components(mask: Tensor, backend: Backend = "auto") -> tuple[Tensor, int]:
     """Label the 8-connected components of every grid of a stack of boolean masks.
 
     Args:
@@ -57,16 +56,16 @@ def label_components(mask: Tensor, backend: Backend = "auto") -> Tensor:
             host), ``"kornia"`` (exact union-find on the mask's device) or ``"auto"``.
 
     Returns:
-        ``(N, H, W)`` int64 labels on the device of ``mask``: 0 is background, every component of
-        every grid has its own positive label (labels are unique across the whole stack, not
-        necessarily contiguous).
+        ``(labels, n)``: ``(N, H, W)`` int64 labels on the device of ``mask``, 0 on the
+        background and ``1..n`` for the ``n`` components of the whole stack (every component of
+        every grid has its own label; components never run across grids).
     """
     backend = resolve_backend(backend, mask.device)
     if backend == "scipy":
         from scipy import ndimage
 
-        labels, _ = ndimage.label(mask.detach().cpu().numpy(), structure=_STRUCTURE_8)
-        return torch.from_numpy(labels.astype(np.int64, copy=False)).to(mask.device)
+        labels, n = ndimage.label(mask.detach().cpu().numpy(), structure=_STRUCTURE_8)
+        return torch.from_numpy(labels.astype(np.int64, copy=False)).to(mask.device), int(n)
     try:
         from kornia.contrib import connected_components_union_find
     except ImportError as err:  # an old kornia without the exact labelling
@@ -74,48 +73,58 @@ def label_components(mask: Tensor, backend: Backend = "auto") -> Tensor:
             "connected components: backend 'kornia' needs kornia.contrib."
             f"connected_components_union_find (kornia >= 0.8); {err}. Use backend='scipy'."
         ) from None
-    return connected_components_union_find(mask[:, None]).reshape(mask.shape)
+    raw = connected_components_union_find(mask[:, None]).reshape(mask.shape)
+    # kornia's labels are not contiguous: renumber the foreground to 1..n.
+    fg = raw > 0
+    uniq, inverse = torch.unique(raw[fg], return_inverse=True)
+    labels = torch.zeros_like(raw)
+    labels[fg] = inverse + 1
+    return labels, int(uniq.numel())
 
 
-def component_table(labels: Tensor, hit: Tensor | None = None) -> tuple[Tensor, Tensor, Tensor]:
+def component_table(
+    labels: Tensor, n: int, hit: Tensor | None = None
+) -> tuple[Tensor, Tensor, Tensor]:
     """Per-component size, hit count and grid index from a labelled stack.
 
     Args:
-        labels: ``(N, H, W)`` int64 from :func:`label_components`.
+        labels: ``(N, H, W)`` int64 with components ``1..n`` (from :func:`label_components`).
+        n: number of components.
         hit: optional ``(N, H, W)`` bool; the hits of a component are its cells where ``hit``.
 
     Returns:
-        ``(size, hits, grid)``, each ``(n_components,)``: cells of the component (int64), hit
-        cells of the component (int64; zeros without ``hit``) and the index in ``[0, N)`` of the
-        grid that holds it (int64). Components appear in increasing label order.
+        ``(size, hits, grid)``, each ``(n,)`` int64, component ``i`` at index ``i - 1``: its
+        cells, its hit cells (zeros without ``hit``) and the index in ``[0, N)`` of its grid.
     """
     cells = labels.shape[-2] * labels.shape[-1]
     flat = labels.reshape(-1)
     idx = torch.nonzero(flat, as_tuple=True)[0]
-    lab = flat[idx]
-    _, inverse = torch.unique(lab, return_inverse=True)
-    n = int(inverse.max()) + 1 if inverse.numel() else 0
-    size = torch.bincount(inverse, minlength=n)
+    comp = flat[idx] - 1
+    size = torch.bincount(comp, minlength=n)
     if hit is None:
         hits = torch.zeros_like(size)
     else:
-        hits = torch.bincount(inverse[hit.reshape(-1)[idx]], minlength=n)
+        hits = torch.bincount(comp[hit.reshape(-1)[idx]], minlength=n)
     grid = torch.zeros(n, dtype=torch.int64, device=labels.device)
-    grid.scatter_(0, inverse, idx // cells)
+    grid.scatter_(0, comp, idx // cells)
     return size, hits, grid
 
 
 def dilate(mask: Tensor, tolerance: int) -> Tensor:
-    """Chebyshev dilation of ``(N, H, W)`` bool masks by ``tolerance`` cells (0: unchanged).
+    """Chebyshev dilation of ``(..., H, W)`` bool masks by ``tolerance`` cells (0: unchanged).
 
     A cell is set when a set cell lies within ``tolerance`` cells in both row and column (a
-    ``(2 tolerance + 1)`` square max filter; cells outside the grid count as unset).
+    ``(2 tolerance + 1)`` square max filter; cells outside the grid count as unset), computed
+    as two separable passes of shifted ORs (much faster than a float max-pool on the CPU).
     """
-    if tolerance == 0:
-        return mask
-    k = 2 * tolerance + 1
-    out = TF.max_pool2d(mask[:, None].to(torch.float32), k, stride=1, padding=tolerance)
-    return out[:, 0] > 0.5
+    out = mask
+    for dim in (-2, -1):
+        src, out = out, out.clone()
+        n = src.shape[dim]
+        for s in range(1, min(tolerance, n - 1) + 1):
+            out.narrow(dim, s, n - s).logical_or_(src.narrow(dim, 0, n - s))
+            out.narrow(dim, 0, n - s).logical_or_(src.narrow(dim, s, n - s))
+    return out
 
 
 def object_recall_counts(
@@ -149,9 +158,9 @@ def object_recall_counts(
     n_b = len(size_edges) + 1
     covered = dilate(pred_occupied, tolerance)
     flat_masks = gt_masks.reshape(n * k, h, w)
-    labels = label_components(flat_masks, backend)
+    labels, n_comp = label_components(flat_masks, backend)
     hit = flat_masks & covered.repeat_interleave(k, dim=0)
-    size, hits, grid = component_table(labels, hit)
+    size, hits, grid = component_table(labels, n_comp, hit)
     edges = torch.tensor(size_edges, dtype=size.dtype, device=size.device)
     bucket = torch.bucketize(size, edges)  # size <= edges[j] -> j
     # The tiny slack keeps e.g. 2 of 4 cells at min_fraction 0.5 kept despite float rounding.
@@ -185,9 +194,9 @@ def object_precision_counts(
         ``(N, 2)`` float64: ``[matched predicted objects, predicted objects]``.
     """
     n = pred_occupied.shape[0]
-    labels = label_components(pred_occupied, backend)
+    labels, n_comp = label_components(pred_occupied, backend)
     hit = pred_occupied & dilate(gt_occupied, tolerance)
-    _, hits, grid = component_table(labels, hit)
+    _, hits, grid = component_table(labels, n_comp, hit)
     total = torch.bincount(grid, minlength=n).to(_F64)
     matched = torch.bincount(grid, weights=(hits > 0).to(_F64), minlength=n)
     return torch.stack((matched, total), dim=-1).to(pred_occupied.device)
@@ -205,7 +214,14 @@ def binary_entropy_bits(p: Tensor) -> Tensor:
 
 
 def _cell_sum(x: Tensor) -> Tensor:
-    return x.sum(dim=(-2, -1), dtype=_F64)
+    """Per-grid sum ``(..., H, W)`` -> ``(...)`` float64: exact counts for bool, and a float32
+    sum of one grid for floats (at most ~1e-7 relative error; the same for a grid whatever the
+    batch, so rank splits do not change it), accumulated in float64 across grids by callers."""
+    flat = x.flatten(-2)
+    if flat.dtype == torch.bool:
+        # float32 counts are exact below 2**24 cells per grid, and faster than int64 sums.
+        flat = flat.to(torch.float32 if flat.shape[-1] < 2**24 else _F64)
+    return flat.sum(dim=-1).to(_F64)
 
 
 def blur_counts(preds: Tensor, target: Tensor, thresholds: tuple[float, float]) -> Tensor:
@@ -252,13 +268,22 @@ def calibration_bins(
     lead = preds.shape[:-2]
     p = preds.reshape(-1, preds.shape[-2] * preds.shape[-1])
     y = target.reshape(p.shape)
-    certain = certain_mask(y, thresholds)
-    label = y >= thresholds[1]
-    idx = (p * n_bins).to(torch.int64).clamp_(0, n_bins - 1)
-    c = certain.to(_F64)
-    src = torch.stack((c, c * p.to(_F64), c * label.to(_F64)), dim=1)  # (G, 3, cells)
-    out = torch.zeros(p.shape[0], 3, n_bins, dtype=_F64, device=p.device)
-    out.scatter_add_(2, idx[:, None, :].expand(-1, 3, -1), src)
+    g = p.shape[0]
+    slots = 2 * n_bins  # per grid: (label 0 | 1) x bin; uncertain cells go to one dump slot
+    dump = g * slots
+    # The key is built in floating point (cheaper than int64 arithmetic on the CPU) and
+    # converted once; float32 holds every integer key exactly below 2**24.
+    ftype = torch.float32 if dump < 2**24 and p.dtype != _F64 else _F64
+    key_f = torch.floor(p.to(ftype) * n_bins).clamp_(0, n_bins - 1)
+    key_f = torch.where(y >= thresholds[1], key_f + n_bins, key_f)
+    key_f += torch.arange(g, device=p.device, dtype=ftype).view(-1, 1) * slots
+    key_f = torch.where(certain_mask(y, thresholds), key_f, torch.full_like(key_f, dump))
+    idx = key_f.to(torch.int64)
+    key = idx.reshape(-1)
+    count = torch.bincount(key, minlength=dump + 1)[:-1].to(_F64).view(g, 2, n_bins)
+    sum_p = torch.bincount(key, weights=p.reshape(-1), minlength=dump + 1)[:-1]
+    sum_p = sum_p.to(_F64).view(g, 2, n_bins)
+    out = torch.stack((count.sum(dim=1), sum_p.sum(dim=1), count[:, 1]), dim=1)
     return out.reshape(*lead, 3, n_bins)
 
 
