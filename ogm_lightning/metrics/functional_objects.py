@@ -208,9 +208,13 @@ def certain_mask(target: Tensor, thresholds: tuple[float, float]) -> Tensor:
     return (target < low) | (target >= high)
 
 
-def binary_entropy_bits(p: Tensor) -> Tensor:
+def binary_entropy_bits(p: Tensor) -> Tensor:  # p: floating (..., H, W) in [0, 1]
     """``H(p) = -p log2 p - (1 - p) log2 (1 - p)`` in bits (``0 log 0 = 0``): 0 at 0 and 1, 1 at 0.5."""
-    return -(torch.special.xlogy(p, p) + torch.special.xlogy(1 - p, 1 - p)) / _LN2
+    # x log2 max(x, tiny) is exactly 0 at x = 0 and equals x log2 x elsewhere (below tiny the
+    # difference is < 1e-36); about 10x faster on the CPU than torch.special.xlogy.
+    tiny = torch.finfo(p.dtype).tiny
+    q = 1 - p
+    return -(p * torch.log2(p.clamp_min(tiny)) + q * torch.log2(q.clamp_min(tiny)))
 
 
 def _cell_sum(x: Tensor) -> Tensor:
@@ -278,11 +282,16 @@ def calibration_bins(
     key_f = torch.where(y >= thresholds[1], key_f + n_bins, key_f)
     key_f += torch.arange(g, device=p.device, dtype=ftype).view(-1, 1) * slots
     key_f = torch.where(certain_mask(y, thresholds), key_f, torch.full_like(key_f, dump))
-    idx = key_f.to(torch.int64)
-    key = idx.reshape(-1)
-    count = torch.bincount(key, minlength=dump + 1)[:-1].to(_F64).view(g, 2, n_bins)
-    sum_p = torch.bincount(key, weights=p.reshape(-1), minlength=dump + 1)[:-1]
-    sum_p = sum_p.to(_F64).view(g, 2, n_bins)
+    key = key_f.to(torch.int64).reshape(-1)
+    # scatter_add_ in the working precision (faster than bincount, which scans for min / max):
+    # per-grid bin counts stay exact (<= H W < 2**24 in float32); the dump slot is dropped.
+    wtype = p.dtype if ftype == torch.float32 else _F64
+    flat_p = p.reshape(-1).to(wtype)
+    ones = torch.ones((), dtype=wtype, device=p.device).expand(flat_p.shape)
+    count = torch.zeros(dump + 1, dtype=wtype, device=p.device).scatter_add_(0, key, ones)
+    sum_p = torch.zeros(dump + 1, dtype=wtype, device=p.device).scatter_add_(0, key, flat_p)
+    count = count[:-1].to(_F64).view(g, 2, n_bins)
+    sum_p = sum_p[:-1].to(_F64).view(g, 2, n_bins)
     out = torch.stack((count.sum(dim=1), sum_p.sum(dim=1), count[:, 1]), dim=1)
     return out.reshape(*lead, 3, n_bins)
 
