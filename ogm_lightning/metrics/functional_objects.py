@@ -214,7 +214,9 @@ def binary_entropy_bits(p: Tensor) -> Tensor:  # p: floating (..., H, W) in [0, 
     # difference is < 1e-36); about 10x faster on the CPU than torch.special.xlogy.
     tiny = torch.finfo(p.dtype).tiny
     q = 1 - p
-    return -(p * torch.log2(p.clamp_min(tiny)) + q * torch.log2(q.clamp_min(tiny)))
+    h = p.clamp_min(tiny).log2_().mul_(p)
+    h.addcmul_(q, q.clamp_min(tiny).log2_())
+    return h.neg_()
 
 
 def _cell_sum(x: Tensor) -> Tensor:
@@ -243,7 +245,7 @@ def blur_counts(preds: Tensor, target: Tensor, thresholds: tuple[float, float]) 
 def entropy_sums(preds: Tensor, target: Tensor, thresholds: tuple[float, float]) -> Tensor:
     """``(..., H, W)`` x2 -> ``(..., 2)``: ``[sum of H(pred) on certain cells, certain cells]``."""
     certain = certain_mask(target, thresholds)
-    ent = torch.where(certain, binary_entropy_bits(preds), torch.zeros_like(preds))
+    ent = binary_entropy_bits(preds).masked_fill_(~certain, 0.0)
     return torch.stack((_cell_sum(ent), _cell_sum(certain)), dim=-1)
 
 
