@@ -399,3 +399,15 @@ def test_import_arrays_memory_is_flat_in_the_number_of_sequences(tmp_path: Path)
         peaks[n] = int(out.stdout.split()[-1]) / 1024  # MiB (reported in KiB)
         assert validate_dataset(tmp_path / f"out{n}").splits["train"].num_sequences == n * 8 // 10
     assert peaks[500] - peaks[50] < 10, peaks
+
+
+def test_split_frames_one_definition(tiny_dataset: Path) -> None:
+    from callbacks import _common as C
+
+    dm = OGMDataModule(root=str(tiny_dataset), context=3, horizon=2, test_horizon=4, batch_size=2)
+    dm.setup("fit")
+    # By definition: train/val windows are context + horizon, test/long ones context + test_horizon.
+    assert [dm.split_frames(s) for s in ("train", "val", "test", "test_long")] == [5, 5, 7, 7]
+    assert [dm.stage_frames(s) for s in ("fit", "validate", "test", "predict")] == [5, 5, 7, 7]
+    assert all(C.split_frames(dm, s) == dm.split_frames(s) for s in ("train", "test_long"))
+    assert len(dm.train_dataloader().dataset[0][0]) == 5
