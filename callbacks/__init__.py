@@ -13,12 +13,12 @@ Files go to ``<run_dir>/media/…`` and ``<run_dir>/tables/…`` whatever the lo
 TensorBoard loggers also receive them. Rendering lives in :mod:`ogm_lightning.viz`.
 """
 
-from callbacks.class_statistics import ClassStatistics
-from callbacks.horizon_curves import HorizonCurves
-from callbacks.prediction_grid import PredictionGrid
-from callbacks.rollout_video import RolloutVideo
-from callbacks.semantic_maps import SemanticMaps
-from callbacks.wandb_config import OGMSaveConfigCallback, push_config, resolved_config
+from ogm_lightning.callbacks.class_statistics import ClassStatistics
+from ogm_lightning.callbacks.horizon_curves import HorizonCurves
+from ogm_lightning.callbacks.prediction_grid import PredictionGrid
+from ogm_lightning.callbacks.rollout_video import RolloutVideo
+from ogm_lightning.callbacks.semantic_maps import SemanticMaps
+from ogm_lightning.callbacks.wandb_config import OGMSaveConfigCallback, push_config, resolved_config
 
 __all__ = [
     "ClassStatistics",

@@ -8,8 +8,8 @@ from typing import Any
 import lightning as L
 import numpy as np
 from lightning.pytorch.callbacks import Callback
+from ogm_lightning.callbacks import _common as C
 
-from callbacks import _common as C
 from ogm_lightning import viz
 from ogm_lightning.channels import CHANNELS
 from ogm_lightning.errors import ConfigError

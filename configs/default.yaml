@@ -1,6 +1,7 @@
 # CPU-sized default: a small PredRNN++ on the built-in synthetic world, a few minutes on 2 cores.
-# Loaded automatically by `python -m ogm_lightning fit|validate|test|predict`; any --config or
-# --key value given on the command line overrides it. GPU preset: configs/experiment/study_gpu.yaml.
+# Loaded automatically by `python -m ogm_lightning fit|validate|test|predict`, followed by
+# trainer/callbacks.yaml (the one home of the callbacks list); any --config or --key value given on
+# the command line overrides both. GPU preset: experiment/study_gpu. How configs compose: README.md.
 seed_everything: 0
 trainer:
   accelerator: auto
@@ -14,44 +15,6 @@ trainer:
       project: ogm_lightning
       offline: true
       group: default
-  callbacks:
-    # inputs, then GT and prediction for future steps 1, 3, 6, ... (and the last), every epoch
-    - class_path: callbacks.PredictionGrid
-      init_args:
-        every_n_epochs: 1
-        num_sequences: 4
-        split: val
-        seed: 0
-        channel: occupancy
-        every: 3
-    # the same layout as one RGB semantic map; `skip` keeps this list usable for occupancy-only
-    # heads (set on_missing: error to insist on semantic heads)
-    - class_path: callbacks.SemanticMaps
-      init_args:
-        every_n_epochs: 1
-        num_sequences: 4
-        split: val
-        seed: 0
-        mode: argmax
-        on_missing: skip
-    # GIF of GT beside prediction over context + test_horizon frames of the long test split
-    - class_path: callbacks.RolloutVideo
-      init_args:
-        num_sequences: 2
-        seed: 0
-        channel: occupancy
-        fps: 2.0
-        at_fit_end: true
-        at_test_end: true
-    # metric vs prediction step per channel: quick evaluation at fit end, full test metrics at test end
-    - class_path: callbacks.HorizonCurves
-      init_args:
-        at_fit_end: true
-        at_test_end: true
-        max_sequences: 32  # fit-end evaluation: at most this many long-test sequences
-        seed: 0
-    # the data set's class table, once
-    - class_path: callbacks.ClassStatistics
 model:
   backbone:
     name: predrnnpp

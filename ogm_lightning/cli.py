@@ -2,21 +2,42 @@
 
 from __future__ import annotations
 
+import atexit
+import copy
+import json
 import os
+import re
+import shutil
+import sys
+import tempfile
 import time
+import warnings
 from pathlib import Path
 from typing import Any
 
+import yaml
 from lightning.pytorch.callbacks import ModelCheckpoint
 from lightning.pytorch.cli import LightningArgumentParser, LightningCLI
 
-from callbacks.wandb_config import OGMSaveConfigCallback
+from ogm_lightning.callbacks.wandb_config import OGMSaveConfigCallback
 from ogm_lightning.data.datamodule import OGMDataModule
+from ogm_lightning.errors import ConfigError
+from ogm_lightning.resources import resolve_config, shipped_configs_dir
 from ogm_lightning.task import OGMTask
 
-REPO_ROOT = Path(__file__).resolve().parent.parent
-DEFAULT_CONFIG = REPO_ROOT / "configs" / "default.yaml"
+PROG = "python -m ogm_lightning"
 SUBCOMMANDS = ("fit", "validate", "test", "predict")
+#: one-line help of the Lightning subcommands (``python -m ogm_lightning --help``)
+SUBCOMMAND_HELP = {
+    "fit": "train a model (train split, validated on val); writes checkpoints and media to --run_dir",
+    "validate": "evaluate a model on the val split",
+    "test": "evaluate on the test splits: metrics table, horizon curves, CSV/Markdown tables",
+    "predict": "run a trained model on the test split and return its predictions",
+}
+#: the shipped configs applied before any --config, in order (the callbacks list has one home)
+DEFAULT_CONFIGS = ("default.yaml", "trainer/callbacks.yaml")
+_OLD_CALLBACKS = re.compile(r"(?<![\w.])callbacks\.(?=[A-Z_])")
+_NEW_CALLBACKS = "ogm_lightning.callbacks."
 
 
 def _heads_to_channels(heads: Any) -> list[str]:
@@ -100,6 +121,9 @@ class OGMCLI(LightningCLI):
                     args.save_dir = args.get("save_dir") or run_dir
                     if not args.get("name"):
                         args.name = self.run_dir.name
+                    # W&B looks for a git repository from its directory: it must exist (else
+                    # "git root ... does not exist")
+                    Path(args.save_dir).mkdir(parents=True, exist_ok=True)
 
     def _instantiate_trainer(self, config: dict[str, Any], callbacks: list) -> Any:
         # Rich progress bar by default; none at all when the user disables progress bars.
@@ -116,6 +140,18 @@ class OGMCLI(LightningCLI):
         model = self.model
         if isinstance(model, OGMTask):
             model.run_dir = self.run_dir
+        from lightning.pytorch.loggers import WandbLogger
+
+        for lg in self.trainer.loggers:
+            init = getattr(lg, "_wandb_init", None)
+            # WandbLogger always passes ``anonymous`` (None when unset), and wandb >= 0.19 warns
+            # that the setting has no effect whenever it is passed at all.
+            if (
+                isinstance(lg, WandbLogger)
+                and isinstance(init, dict)
+                and init.get("anonymous") is None
+            ):
+                init.pop("anonymous", None)
 
     def after_test(self) -> None:
         from ogm_lightning.report import print_table, write_curves, write_table
@@ -141,20 +177,181 @@ class OGMCLI(LightningCLI):
         print(f"run directory: {self.run_dir}")
 
 
+def _load_yaml(path: Path) -> Any:
+    try:
+        return yaml.safe_load(path.read_text())
+    except yaml.YAMLError as e:
+        raise ConfigError(f"{path}: not valid YAML ({e})") from None
+
+
+def _is_config_ref(value: Any) -> bool:
+    """A string that names a config file rather than a loss (``loss/l1``, ``configs/loss/l1.yaml``)."""
+    return isinstance(value, str) and ("/" in value or value.endswith((".yaml", ".yml")))
+
+
+def _resolve_loss(loss: Any, where: str) -> Any:
+    """A head's loss: a config reference is replaced by the file's content (name or mapping)."""
+    if not _is_config_ref(loss):
+        return loss
+    path = resolve_config(loss)
+    spec = _load_yaml(path)
+    if not isinstance(spec, (str, dict)):
+        raise ConfigError(
+            f"{where}.loss: {path} must hold a loss name or a mapping, got {type(spec).__name__}"
+        )
+    return spec
+
+
+def head_preset(name: str) -> list[dict[str, Any]]:
+    """The head list of a preset: ``model.heads`` of ``configs/heads/<name>.yaml`` (a path or a
+    name relative to the shipped configs also works)."""
+    path = resolve_config(name if _is_config_ref(name) else f"heads/{name}")
+    heads = ((_load_yaml(path) or {}).get("model") or {}).get("heads")
+    if not isinstance(heads, list) or not all(isinstance(h, dict) for h in heads):
+        raise ConfigError(f"{path}: head preset {name!r} must set model.heads to a list of heads")
+    return heads
+
+
+def expand_heads(heads: Any, where: str = "model.heads") -> Any:
+    """Resolve head presets and loss file references in a ``model.heads`` value.
+
+    * ``"separate"``: the preset's list (``configs/heads/separate.yaml``);
+    * ``{preset: occupancy, loss: loss/bce, activation: sigmoid}``: the preset's list with the
+      other keys set on every one of its heads;
+    * a list: kept, each head's ``loss`` file reference (``loss/ssim``) replaced by its content.
+    """
+    if isinstance(heads, str):
+        heads = head_preset(heads)
+    elif isinstance(heads, dict) and "preset" in heads:
+        fields = {k: v for k, v in heads.items() if k != "preset"}
+        heads = [{**h, **copy.deepcopy(fields)} for h in head_preset(str(heads["preset"]))]
+    if not isinstance(heads, list):
+        return heads
+    out = []
+    for i, h in enumerate(heads):
+        if isinstance(h, dict) and "loss" in h:
+            h = {**h, "loss": _resolve_loss(h["loss"], f"{where}[{i}]")}
+        out.append(h)
+    return out
+
+
+def _rename_old_callbacks(node: Any, source: str) -> Any:
+    """``class_path: callbacks.X`` (before 0.2) → ``ogm_lightning.callbacks.X``, warning once."""
+    if isinstance(node, dict):
+        return {k: _rename_old_callbacks(v, source) for k, v in node.items()}
+    if isinstance(node, list):
+        return [_rename_old_callbacks(v, source) for v in node]
+    if isinstance(node, str) and _OLD_CALLBACKS.match(node):
+        _warn_old_callbacks(node, source)
+        return _NEW_CALLBACKS + node[len("callbacks.") :]
+    return node
+
+
+_warned_old_callbacks: set[str] = set()
+
+
+def _warn_old_callbacks(value: str, source: str) -> None:
+    if not _warned_old_callbacks:
+        warnings.warn(
+            f"{source}: {value!r}: the callbacks are now ogm_lightning.callbacks.*; "
+            "'callbacks.X' class paths are read as 'ogm_lightning.callbacks.X' for now",
+            FutureWarning,
+            stacklevel=3,
+        )
+    _warned_old_callbacks.add(value)
+
+
+_tmpdir: list[str] = []
+
+
+def _write_temp_config(cfg: Any, like: Path) -> str:
+    if not _tmpdir:
+        _tmpdir.append(tempfile.mkdtemp(prefix="ogm_lightning-config-"))
+        atexit.register(shutil.rmtree, _tmpdir[0], True)
+    path = Path(_tmpdir[0]) / f"{len(list(Path(_tmpdir[0]).iterdir())):02d}-{like.name}"
+    path.write_text(yaml.safe_dump(cfg, sort_keys=False))
+    return str(path)
+
+
+def _prepare_config_file(value: str) -> str:
+    """A ``--config`` value: a path or a shipped config name, with head presets, loss file
+    references and old callback paths resolved (then written to a temporary copy)."""
+    stripped = value.lstrip()
+    if stripped.startswith(("{", "[")) or "\n" in value:
+        return value  # an inline YAML/JSON config
+    path = resolve_config(value)
+    cfg = _load_yaml(path)
+    if not isinstance(cfg, dict):
+        return str(path)
+    new = _rename_old_callbacks(cfg, str(path))
+    model = new.get("model")
+    if isinstance(model, dict) and "heads" in model:
+        new["model"] = {**model, "heads": expand_heads(model["heads"], f"{path}: model.heads")}
+    return str(path) if new == cfg else _write_temp_config(new, path)
+
+
+def prepare_args(args: list[str]) -> list[str]:
+    """Rewrite command-line arguments before jsonargparse sees them.
+
+    ``--config NAME`` resolves shipped config names (``experiment/study_gpu``, ``loss/l1``) and
+    head presets inside the file; ``--model.heads NAME`` (or a ``{preset: ...}`` mapping) becomes
+    the preset's list; ``callbacks.X`` class paths become ``ogm_lightning.callbacks.X``.
+    """
+    out: list[str] = []
+    i = 0
+    while i < len(args):
+        arg = args[i]
+        key, eq, value = arg.partition("=")
+        if key in ("-c", "--config", "--model.heads") and not eq and i + 1 < len(args):
+            value, i = args[i + 1], i + 1
+            eq = "="
+        if key in ("-c", "--config") and eq:
+            out.append(f"{key}={_prepare_config_file(value)}")
+        elif key == "--model.heads" and eq:
+            parsed = yaml.safe_load(value) if value.strip() else value
+            if isinstance(parsed, (str, dict)):
+                value = json.dumps(expand_heads(parsed, "--model.heads"))
+            out.append(f"{key}={value}")
+        else:
+            if _OLD_CALLBACKS.search(arg):
+                _warn_old_callbacks(arg, "command line")
+                arg = _OLD_CALLBACKS.sub(_NEW_CALLBACKS, arg)
+            out.append(arg)
+        i += 1
+    return out
+
+
+def default_config_files() -> list[str]:
+    """The shipped configs every Lightning subcommand starts from (:data:`DEFAULT_CONFIGS`)."""
+    root = shipped_configs_dir()
+    return [str(root / name) for name in DEFAULT_CONFIGS]
+
+
 def run_cli(args: list[str] | None = None) -> OGMCLI:
-    """Run the Lightning subcommands (``fit``, ``validate``, ``test``, ``predict``)."""
-    # configs/default.yaml of the working directory, else of the checkout the package runs from
-    found = [p for p in (Path.cwd() / "configs" / "default.yaml", DEFAULT_CONFIG) if p.is_file()]
-    default_files = [str(found[0])] if found else []
+    """Run the Lightning subcommands (``fit``, ``validate``, ``test``, ``predict``).
+
+    ``args`` default to ``sys.argv[1:]``; see :func:`prepare_args` for what is resolved first.
+    """
     os.environ.setdefault("WANDB_MODE", "offline")
-    return OGMCLI(
-        OGMTask,
-        OGMDataModule,
-        subclass_mode_model=False,
-        subclass_mode_data=False,
-        parser_kwargs={sub: {"default_config_files": default_files} for sub in SUBCOMMANDS},
-        save_config_callback=OGMSaveConfigCallback,
-        save_config_kwargs={"overwrite": True},
-        args=args,
-        auto_configure_optimizers=False,
-    )
+    defaults = default_config_files()
+    argv = prepare_args(list(sys.argv[1:] if args is None else args))
+    parser_kwargs: dict[str, Any] = {"prog": PROG}
+    parser_kwargs.update({sub: {"default_config_files": defaults} for sub in SUBCOMMANDS})
+    saved_argv = sys.argv
+    if args is None:
+        # LightningCLI reads sys.argv itself (it warns when given both args and sys.argv)
+        sys.argv = [sys.argv[0], *argv]
+    try:
+        return OGMCLI(
+            OGMTask,
+            OGMDataModule,
+            subclass_mode_model=False,
+            subclass_mode_data=False,
+            parser_kwargs=parser_kwargs,
+            save_config_callback=OGMSaveConfigCallback,
+            save_config_kwargs={"overwrite": True},
+            args=None if args is None else argv,
+            auto_configure_optimizers=False,
+        )
+    finally:
+        sys.argv = saved_argv

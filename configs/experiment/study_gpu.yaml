@@ -7,30 +7,21 @@
 # count to 12 (it has 7 convolutions), so the widths follow the reference default 64,64,64,64.
 # For the other reading (12 feature channels per layer) set model.backbone.num_hidden [12,12,12,12].
 #
-# Usage: python -m ogm_lightning fit --config configs/experiment/study_gpu.yaml
+# Usage: python -m ogm_lightning fit --config experiment/study_gpu
 #        (add --trainer.devices N --trainer.strategy ddp for several GPUs)
+# Only what differs from default.yaml (precision stated for the record: Lightning's default).
 trainer:
-  accelerator: auto
-  devices: 1
   max_epochs: 200
   limit_train_batches: 32
   precision: 32-true
   logger:
-    class_path: lightning.pytorch.loggers.WandbLogger
     init_args:
-      project: ogm_lightning
-      offline: true
       group: study
 model:
   backbone:
-    name: predrnnpp
     num_hidden: [64, 64, 64, 64]
     filter_size: 5
-    patch_size: 4
   sampling:
-    mode: linear
-    start: 1.0
-    end: 0.0
     decay_steps: 5000
 data:
   batch_size: 16

@@ -1,13 +1,13 @@
-# Every visual callback with its defaults (the same list configs/default.yaml carries).
-# Use: python -m ogm_lightning fit --config configs/trainer/callbacks.yaml
-# (a list given in a later config replaces the earlier one). The rich progress bar is added by the
+# Every visual callback with its defaults: the default callbacks list, applied after default.yaml
+# by every Lightning subcommand (its one home). A list given in a later config replaces it whole;
+# --config trainer/callbacks puts it back after such a config. The rich progress bar is added by the
 # CLI unless --trainer.enable_progress_bar=false; the task logs the learning rate itself.
 # Files land in <run_dir>/media/... and <run_dir>/tables/...; a W&B or TensorBoard logger also
 # receives them. Rendering: ogm_lightning/viz.py.
 trainer:
   callbacks:
     # inputs, then GT and prediction for future steps 1, 3, 6, ... (and the last), every epoch
-    - class_path: callbacks.PredictionGrid
+    - class_path: ogm_lightning.callbacks.PredictionGrid
       init_args:
         every_n_epochs: 1
         num_sequences: 4
@@ -17,7 +17,7 @@ trainer:
         every: 3
     # the same layout as one RGB semantic map; `skip` keeps this list usable for occupancy-only
     # heads (set on_missing: error to insist on semantic heads)
-    - class_path: callbacks.SemanticMaps
+    - class_path: ogm_lightning.callbacks.SemanticMaps
       init_args:
         every_n_epochs: 1
         num_sequences: 4
@@ -26,7 +26,7 @@ trainer:
         mode: argmax
         on_missing: skip
     # GIF of GT beside prediction over context + test_horizon frames of the long test split
-    - class_path: callbacks.RolloutVideo
+    - class_path: ogm_lightning.callbacks.RolloutVideo
       init_args:
         num_sequences: 2
         seed: 0
@@ -35,11 +35,11 @@ trainer:
         at_fit_end: true
         at_test_end: true
     # metric vs prediction step per channel: quick evaluation at fit end, full test metrics at test end
-    - class_path: callbacks.HorizonCurves
+    - class_path: ogm_lightning.callbacks.HorizonCurves
       init_args:
         at_fit_end: true
         at_test_end: true
         max_sequences: 32  # fit-end evaluation: at most this many long-test sequences
         seed: 0
     # the data set's class table, once
-    - class_path: callbacks.ClassStatistics
+    - class_path: ogm_lightning.callbacks.ClassStatistics

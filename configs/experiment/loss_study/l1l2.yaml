@@ -1,17 +1,13 @@
 # Loss study (thesis Table 4.2, paper Table I): PredRNN++ trained on occupancy with L1 + L2.
-# python -m ogm_lightning fit --config configs/experiment/study_gpu.yaml --config configs/experiment/loss_study/l1l2.yaml
+# python -m ogm_lightning fit --config experiment/study_gpu --config experiment/loss_study/l1l2
+# Only what differs from default.yaml (+ study_gpu): W&B group/name/tags, the head preset's loss.
 trainer:
   logger:
-    class_path: lightning.pytorch.loggers.WandbLogger
     init_args:
-      project: ogm_lightning
-      offline: true
       group: loss-study
       name: l1l2
       tags: [loss-study, l1l2]
 model:
   heads:
-    - name: occupancy
-      channels: [occupancy]
-      activation: identity
-      loss: configs/loss/l1l2.yaml
+    preset: occupancy  # configs/heads/occupancy.yaml
+    loss: loss/l1l2  # configs/loss/l1l2.yaml

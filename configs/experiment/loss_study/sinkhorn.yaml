@@ -1,17 +1,13 @@
 # Loss study (thesis Table 4.2, paper Table I): PredRNN++ trained on occupancy with Sinkhorn, blur 0.01.
-# python -m ogm_lightning fit --config configs/experiment/study_gpu.yaml --config configs/experiment/loss_study/sinkhorn.yaml
+# python -m ogm_lightning fit --config experiment/study_gpu --config experiment/loss_study/sinkhorn
+# Only what differs from default.yaml (+ study_gpu): W&B group/name/tags, the head preset's loss.
 trainer:
   logger:
-    class_path: lightning.pytorch.loggers.WandbLogger
     init_args:
-      project: ogm_lightning
-      offline: true
       group: loss-study
       name: sinkhorn
       tags: [loss-study, sinkhorn]
 model:
   heads:
-    - name: occupancy
-      channels: [occupancy]
-      activation: identity
-      loss: configs/loss/sinkhorn.yaml
+    preset: occupancy  # configs/heads/occupancy.yaml
+    loss: loss/sinkhorn  # configs/loss/sinkhorn.yaml

@@ -1,18 +1,14 @@
 # Multi-task study (thesis §4.3, Table 4.3): occupancy + six semantic channels from one 1x1
-# convolution, all seven trained with L1. Compare with configs/experiment/loss_study/l1.yaml.
-# python -m ogm_lightning fit --config configs/experiment/study_gpu.yaml --config configs/experiment/semantic_study/l1.yaml
+# convolution, all seven trained with L1. Compare with experiment/loss_study/l1.
+# python -m ogm_lightning fit --config experiment/study_gpu --config experiment/semantic_study/l1
+# Only what differs from default.yaml (+ study_gpu): W&B group/name/tags, the head preset's loss.
 trainer:
   logger:
-    class_path: lightning.pytorch.loggers.WandbLogger
     init_args:
-      project: ogm_lightning
-      offline: true
       group: semantic-study
       name: l1-semantic
       tags: [semantic-study, l1-semantic]
 model:
   heads:
-    - name: evidential_semantic
-      channels: [occupancy, free, vehicle, pedestrian, cyclist, static, unknown]
-      activation: identity
-      loss: configs/loss/l1.yaml
+    preset: study_semantic  # configs/heads/study_semantic.yaml
+    loss: loss/l1  # configs/loss/l1.yaml

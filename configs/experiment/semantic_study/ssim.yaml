@@ -1,18 +1,14 @@
 # Multi-task study (thesis §4.3, Table 4.3): occupancy + six semantic channels from one 1x1
 # convolution, all seven trained with SSIM 9x9. Compare with configs/experiment/loss_study/ssim.yaml.
-# python -m ogm_lightning fit --config configs/experiment/study_gpu.yaml --config configs/experiment/semantic_study/ssim.yaml
+# python -m ogm_lightning fit --config experiment/study_gpu --config experiment/semantic_study/ssim
+# Only what differs from default.yaml (+ study_gpu): W&B group/name/tags, the head preset's loss.
 trainer:
   logger:
-    class_path: lightning.pytorch.loggers.WandbLogger
     init_args:
-      project: ogm_lightning
-      offline: true
       group: semantic-study
       name: ssim-semantic
       tags: [semantic-study, ssim-semantic]
 model:
   heads:
-    - name: evidential_semantic
-      channels: [occupancy, free, vehicle, pedestrian, cyclist, static, unknown]
-      activation: identity
-      loss: configs/loss/ssim.yaml
+    preset: study_semantic  # configs/heads/study_semantic.yaml
+    loss: loss/ssim  # configs/loss/ssim.yaml

@@ -1,21 +1,17 @@
 # Toy study (thesis §4.1.4, Table 4.1): the synthetic parked-car world, Sinkhorn, blur 0.01; 16 batches of 16 per epoch.
-# python -m ogm_lightning fit --config configs/experiment/study_gpu.yaml --config configs/experiment/toy_study/sinkhorn.yaml
+# python -m ogm_lightning fit --config experiment/study_gpu --config experiment/toy_study/sinkhorn
+# Only what differs from default.yaml (+ study_gpu): W&B group/name/tags, the head preset's loss.
 trainer:
+  limit_train_batches: 16
   logger:
-    class_path: lightning.pytorch.loggers.WandbLogger
     init_args:
-      project: ogm_lightning
-      offline: true
       group: toy-study
       name: sinkhorn
       tags: [toy-study, sinkhorn]
-  limit_train_batches: 16
 model:
   heads:
-    - name: occupancy
-      channels: [occupancy]
-      activation: identity
-      loss: configs/loss/sinkhorn.yaml
+    preset: occupancy  # configs/heads/occupancy.yaml
+    loss: loss/sinkhorn  # configs/loss/sinkhorn.yaml
 data:
   synthetic:
     world: toy
