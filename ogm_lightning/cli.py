@@ -27,13 +27,6 @@ from ogm_lightning.task import OGMTask
 
 PROG = "python -m ogm_lightning"
 SUBCOMMANDS = ("fit", "validate", "test", "predict")
-#: one-line help of the Lightning subcommands (``python -m ogm_lightning --help``)
-SUBCOMMAND_HELP = {
-    "fit": "train a model (train split, validated on val); writes checkpoints and media to --run_dir",
-    "validate": "evaluate a model on the val split",
-    "test": "evaluate on the test splits: metrics table, horizon curves, CSV/Markdown tables",
-    "predict": "run a trained model on the test split and return its predictions",
-}
 #: the shipped configs applied before any --config, in order (the callbacks list has one home)
 DEFAULT_CONFIGS = ("default.yaml", "trainer/callbacks.yaml")
 _OLD_CALLBACKS = re.compile(r"(?<![\w.])callbacks\.(?=[A-Z_])")
@@ -338,9 +331,9 @@ def run_cli(args: list[str] | None = None) -> OGMCLI:
     parser_kwargs: dict[str, Any] = {"prog": PROG}
     parser_kwargs.update({sub: {"default_config_files": defaults} for sub in SUBCOMMANDS})
     saved_argv = sys.argv
-    if args is None:
-        # LightningCLI reads sys.argv itself (it warns when given both args and sys.argv)
-        sys.argv = [sys.argv[0], *argv]
+    # LightningCLI reads the prepared arguments from sys.argv (it warns when it is given args
+    # while sys.argv holds others, e.g. under pytest)
+    sys.argv = [sys.argv[0] if sys.argv else PROG, *argv]
     try:
         return OGMCLI(
             OGMTask,
@@ -350,7 +343,7 @@ def run_cli(args: list[str] | None = None) -> OGMCLI:
             parser_kwargs=parser_kwargs,
             save_config_callback=OGMSaveConfigCallback,
             save_config_kwargs={"overwrite": True},
-            args=None if args is None else argv,
+            args=None,
             auto_configure_optimizers=False,
         )
     finally:

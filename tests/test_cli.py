@@ -184,3 +184,240 @@ def test_bad_input_gives_one_clear_message(
     assert p.returncode != 0
     assert message in p.stderr, p.stderr[-3000:]
     assert "Traceback" not in p.stderr
+
+
+# --- help, config names, head presets ---------------------------------------------------------------
+
+
+def test_help_lists_every_subcommand_once(tmp_path: Path) -> None:
+    from ogm_lightning.__main__ import LIGHTNING_COMMANDS, project_commands
+
+    text = run("--help", cwd=tmp_path).stdout
+    lines = text.splitlines()
+    assert lines[0].startswith("usage: python -m ogm_lightning ")
+    names = [*LIGHTNING_COMMANDS, *project_commands()]
+    assert {"fit", "validate", "test", "predict", "prepare", "data", "report"} <= set(names)
+    for name in names:
+        hits = [line for line in lines if line.split()[:1] == [name]]
+        assert len(hits) == 1 and len(hits[0].split()) > 1, (name, text)  # one line, with help
+    fit = run("fit", "--help", cwd=tmp_path).stdout
+    assert fit.startswith("usage: python -m ogm_lightning [options] fit") and "--model.heads" in fit
+    assert run(cwd=tmp_path, check=False).returncode == 2  # no subcommand: the overview, exit 2
+
+
+def test_config_names_resolve_relative_to_the_shipped_configs(tmp_path: Path, monkeypatch) -> None:
+    import yaml
+
+    from ogm_lightning.cli import expand_heads, prepare_args
+    from ogm_lightning.errors import ConfigError
+    from ogm_lightning.resources import resolve_config, shipped_configs_dir
+
+    monkeypatch.chdir(tmp_path)  # names do not depend on the working directory
+    root = shipped_configs_dir()
+    assert root == REPO / "configs"  # a source checkout finds its own folder
+    # l1.yaml exists in three folders: the name's folder decides
+    for name in ("loss/l1", "heads/occupancy", "experiment/toy_study/l1"):
+        assert resolve_config(name) == root / f"{name}.yaml"
+    assert resolve_config("configs/loss/l1.yaml") == root / "loss" / "l1.yaml"
+    with pytest.raises(ConfigError, match="'l1' not found"):
+        resolve_config("l1")
+    args = prepare_args(["fit", "--config", "experiment/study_gpu", "-c=trainer/csv"])
+    assert args == [
+        "fit",
+        f"--config={root / 'experiment' / 'study_gpu.yaml'}",
+        f"-c={root / 'trainer' / 'csv.yaml'}",
+    ]
+    # head presets: the list of configs/heads/<name>.yaml, read here independently
+    separate = yaml.safe_load((root / "heads" / "separate.yaml").read_text())["model"]["heads"]
+    assert expand_heads("separate") == separate
+    assert prepare_args(["--model.heads", "separate"]) == [f"--model.heads={json.dumps(separate)}"]
+    ssim = yaml.safe_load((root / "loss" / "ssim.yaml").read_text())
+    assert ssim == {"name": "ssim", "window_size": 9, "form": "half"}
+    assert expand_heads({"preset": "occupancy", "loss": "loss/ssim", "weight": 2.0}) == [
+        {
+            "name": "occupancy",
+            "channels": ["occupancy"],
+            "activation": "identity",
+            "loss": ssim,
+            "weight": 2.0,
+        }
+    ]
+    with pytest.raises(ConfigError, match="not found"):
+        expand_heads("no_such_preset")
+
+
+def test_old_callbacks_class_paths_warn_and_still_resolve(tmp_path: Path) -> None:
+    import yaml
+
+    from ogm_lightning.cli import prepare_args
+
+    old = tmp_path / "old.yaml"
+    old.write_text("trainer:\n  callbacks:\n    - class_path: callbacks.RolloutVideo\n")
+    with pytest.warns(FutureWarning, match="ogm_lightning.callbacks"):
+        (arg,) = prepare_args([f"--config={old}"])
+    cfg = yaml.safe_load(Path(arg.partition("=")[2]).read_text())
+    assert cfg["trainer"]["callbacks"][0]["class_path"] == "ogm_lightning.callbacks.RolloutVideo"
+    assert prepare_args(["--trainer.callbacks+=callbacks.HorizonCurves"]) == [
+        "--trainer.callbacks+=ogm_lightning.callbacks.HorizonCurves"
+    ]
+    assert prepare_args(["--trainer.callbacks.init_args.x=1"]) == [
+        "--trainer.callbacks.init_args.x=1"
+    ]
+
+
+# --- a newcomer's first run ---------------------------------------------------------------------------
+
+
+def test_default_fit_prints_no_avoidable_warning(tiny_dataset: Path, tmp_path: Path) -> None:
+    """The default config (W&B offline logger, every callback) on a tiny set: no warning of the
+    project's own, none from W&B, and none of the Lightning warnings a config avoids."""
+    env = {**os.environ, "WANDB_MODE": "offline", "PYTHONWARNINGS": "default::UserWarning"}
+    env.pop("WANDB_SILENT", None)
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "ogm_lightning",
+            "fit",
+            f"--data.root={tiny_dataset}",
+            *TINY,
+            "--trainer.max_epochs=1",
+            "--trainer.log_every_n_steps=1",  # 3 train batches: the tiny set's own setting
+            f"--run_dir={tmp_path / 'run'}",
+        ],
+        cwd=tmp_path,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    out = proc.stdout + proc.stderr
+    assert proc.returncode == 0, out[-4000:]
+    assert (tmp_path / "run" / "wandb").is_dir()  # W&B did run (offline)
+    own = [str(REPO / "ogm_lightning"), str(REPO / "callbacks")]
+    # KNOWN until the core helper's fix is merged (issue 9): the default callbacks list carries
+    # SemanticMaps, which warns for occupancy-only heads. Drop this exclusion on merge.
+    known = "SemanticMaps: the heads predict no semantic channel"
+    bad = [
+        line
+        for line in out.splitlines()
+        if ("wandb: WARNING" in line)
+        or (any(line.startswith(p) for p in own) and "Warning" in line and known not in line)
+        or any(s in line for s in ("log_every_n_steps", "does not have many workers"))
+    ]
+    assert not bad, "\n".join(bad)
+
+
+# --- prepare points | ogm | arrays, report -----------------------------------------------------------
+
+
+def test_prepare_arrays_through_the_cli(tmp_path: Path) -> None:
+    import numpy as np
+
+    from ogm_lightning.channels import STORAGE_SCALE
+    from ogm_lightning.data.format import load_manifest, open_split
+
+    rng = np.random.default_rng(0)
+    occ = rng.integers(0, 256, (4, 5, 1, 8, 8)).astype(np.uint8)  # (N, T, C, H, W)
+    np.savez(tmp_path / "a.npz", train=occ[:3], test=occ[3:])
+    out = tmp_path / "ds"
+    p = run(
+        "prepare", "arrays", str(tmp_path / "a.npz"), "--out", str(out), "--channels",
+        "occupancy", "--scale", "255", "--cell-size", "0.5", cwd=tmp_path,
+    )  # fmt: skip
+    assert f"wrote {out}" in p.stdout
+    m = load_manifest(out)
+    assert m.channels == ("occupancy",) and set(m.splits) == {"train", "test"}
+    np.testing.assert_array_equal(
+        open_split(m, "train"), np.rint(occ[:3] / 255 * STORAGE_SCALE).astype(np.uint8)
+    )
+    assert m.cell_size == 0.5
+    bad = run("prepare", "arrays", str(tmp_path / "a.npz"), "--out", str(tmp_path / "x"),
+              "--channels", "bogus", cwd=tmp_path, check=False)  # fmt: skip
+    assert bad.returncode == 2 and "bogus" in bad.stderr and "Traceback" not in bad.stderr
+
+
+def test_prepare_ogm_through_the_cli(tmp_path: Path) -> None:
+    import numpy as np
+
+    from ogm_lightning.channels import STORAGE_SCALE
+    from ogm_lightning.data.format import load_manifest, open_split
+
+    rng = np.random.default_rng(1)
+    masses = rng.dirichlet(np.ones(3), size=(6, 8, 8))[..., :2]  # (T, H, W, [m_free, m_occ])
+    np.savez(tmp_path / "g_train.npz", X=masses, sources=np.array(["r"] * 6))
+    out = tmp_path / "ds"
+    run(
+        "prepare", "ogm", str(tmp_path / "g_train.npz"), "--out", str(out), "--layout",
+        "free_occ", "--window", "3", cwd=tmp_path,
+    )  # fmt: skip
+    m = load_manifest(out)
+    assert m.grid_shape == (8, 8) and m.splits["train"].num_sequences == 2
+    assert m.splits["train"].sequence_length == 3
+    # pignistic occupancy of the evidential masses: m_occ + unknown / 2 (layout free_occ: m_occ last)
+    m_free, m_occ = masses[..., 0], masses[..., 1]
+    want = np.rint((m_occ + 0.5 * (1 - m_occ - m_free)) * STORAGE_SCALE).astype(np.uint8)
+    got = open_split(m, "train")[:, :, 0].reshape(6, 8, 8)
+    np.testing.assert_array_equal(got, want)
+
+
+def test_prepare_points_through_the_cli(tmp_path: Path) -> None:
+    import numpy as np
+
+    from ogm_lightning.data.format import load_manifest
+    from ogm_lightning.data.validate import validate_dataset
+
+    src = tmp_path / "rec"
+    src.mkdir()
+    angles = np.linspace(-np.pi, np.pi, 90, endpoint=False)
+    for r, frames in (("a", 6), ("b", 4), ("c", 4)):
+        ring = np.stack([6 * np.cos(angles), 6 * np.sin(angles)], axis=1)  # a wall 6 m around
+        points = np.concatenate([ring] * frames)
+        index = np.repeat(np.arange(frames), len(ring))
+        poses = np.zeros((frames, 3))
+        np.savez(src / f"{r}.npz", points=points, frame_index=index, poses=poses)
+    out = tmp_path / "ds"
+    run(
+        "prepare", "points", str(src), "--out", str(out), "--grid-size", "32", "--max-range",
+        "10", "--window", "2", "--long-window", "4", "--fractions", "train=0.34,val=0.33,test=0.33",
+        cwd=tmp_path,
+    )  # fmt: skip
+    m = validate_dataset(out)
+    assert load_manifest(out).grid_shape == (32, 32) and not m.semantic_available
+    lengths = {k: v.sequence_length for k, v in m.splits.items()}
+    assert {k: n for k, n in lengths.items() if k != "test_long"} == dict.fromkeys(
+        set(lengths) - {"test_long"}, 2
+    )
+    assert lengths.get("test_long", 4) == 4
+
+
+def test_report_joins_runs_through_the_cli(tmp_path: Path) -> None:
+    import csv
+
+    import torch
+
+    from ogm_lightning.report import MetricTable, write_table
+
+    means = {"l1": 2.630, "ssim": 2.091}  # image similarity at T = 15 (study, Table 4.2)
+    for run_name, mean in means.items():
+        results = {
+            "horizons": {
+                (15, "occupancy", "is"): {
+                    k: torch.tensor(v, dtype=torch.float64)
+                    for k, v in {"mean": mean, "std": 1.0, "value": mean, "n": 10.0}.items()
+                }
+            },
+            "steps": {},
+        }
+        write_table(MetricTable.from_results(results), tmp_path / run_name / "tables")
+    p = run(
+        "report", str(tmp_path / "l1"), str(tmp_path / "ssim"), "--baseline", "l1", "--out",
+        str(tmp_path / "cmp"), cwd=tmp_path,
+    )  # fmt: skip
+    change = 100 * (means["ssim"] - means["l1"]) / means["l1"]
+    assert f"{change:.1f} %".replace("-", "−") in p.stdout, p.stdout
+    rows = list(csv.DictReader((tmp_path / "cmp" / "comparison.csv").open()))
+    assert [r["run"] for r in rows] == ["l1", "ssim"]
+    assert float(rows[1]["is_change_pct"]) == pytest.approx(change, abs=1e-3)
+    missing = run("report", str(tmp_path / "nope"), cwd=tmp_path, check=False)
+    assert missing.returncode == 2 and "Traceback" not in missing.stderr
