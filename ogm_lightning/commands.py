@@ -12,7 +12,9 @@ def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m ogm_lightning", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
 
-    prep = sub.add_parser("prepare", help="write a data set directory")
+    prep = sub.add_parser(
+        "prepare", help="write a data set: simulate a world, or import points | ogm | arrays"
+    )
     src = prep.add_subparsers(dest="source", required=True)
     syn = src.add_parser("synthetic", help="simulate a traffic world")
     syn.add_argument("--out", required=True, help="data set directory to create")
@@ -90,7 +92,9 @@ def _parser() -> argparse.ArgumentParser:
         "--scale", type=float, default=None, help="divide integer arrays by this (e.g. 255)"
     )
 
-    data = sub.add_parser("data", help="inspect a data set")
+    data = sub.add_parser(
+        "data", help="check a data set (strict validator) or print its class table"
+    )
     dsub = data.add_subparsers(dest="action", required=True)
     chk = dsub.add_parser("check", help="run the strict validator")
     chk.add_argument("root")

@@ -30,7 +30,8 @@ def _seed() -> None:
 
 @pytest.fixture(scope="session")
 def tiny_dataset(tmp_path_factory: pytest.TempPathFactory):
-    """A small toy-world data set (32×32 grids) shared by the data / task / CLI tests."""
+    """A small toy-world data set (128×128 grids, the study's size) shared by the data / task / CLI
+    tests."""
     from ogm_lightning.data.generate import SyntheticConfig, generate_dataset
 
     out = tmp_path_factory.mktemp("data") / "tiny"

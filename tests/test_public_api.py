@@ -10,9 +10,66 @@ import ogm_lightning
 PKG = Path(ogm_lightning.__file__).parent
 
 
-def test_public_names_import() -> None:
-    for name in ogm_lightning.__all__:
-        assert getattr(ogm_lightning, name) is not None, name
+# What the README documents for each public name: the base class it subclasses, or the leading
+# parameters of its signature (the names a caller passes).
+MODULES = ("PredRNNpp", "Persistence", "CausalLSTMCell", "GHU")
+LOSS_MODULES = ("SSIMLoss", "SinkhornLoss", "SinkhornL1Loss", "WeightedSumLoss")
+METRICS = ("MSE", "ImageSimilarity", "AveragePrecision", "Accuracy")
+DATACLASSES = ("BackboneConfig", "HeadConfig", "HeadSpec", "SyntheticConfig")
+ERRORS = ("ConfigError", "DataError", "ShapeError")
+FUNCTIONS = {
+    "build_loss": ("spec",),
+    "build_metric_collection": ("channels", "horizons"),
+    "class_balanced_weights": ("counts", "beta"),
+    "ssim_loss": ("pred", "target"),
+    "sinkhorn_loss": ("pred", "target"),
+    "generate_dataset": ("cfg", "out_dir"),
+    "validate_dataset": ("root",),
+    "load_manifest": ("root",),
+}
+OTHERS = ("LOSSES", "ScheduledSampling", "OGMTask", "OGMDataModule", "OGMError")
+
+
+def test_public_names_are_the_documented_kinds() -> None:
+    import dataclasses
+    import inspect
+
+    import lightning as L
+    import torch.nn as nn
+    import torchmetrics
+
+    groups = (MODULES, LOSS_MODULES, METRICS, DATACLASSES, ERRORS, tuple(FUNCTIONS), OTHERS)
+    assert sorted(n for g in groups for n in g) == ogm_lightning.__all__  # every name checked
+    for name in (*MODULES, *LOSS_MODULES):
+        assert issubclass(getattr(ogm_lightning, name), nn.Module), name
+    for name in METRICS:
+        assert issubclass(getattr(ogm_lightning, name), torchmetrics.Metric), name
+    for name in DATACLASSES:
+        assert dataclasses.is_dataclass(getattr(ogm_lightning, name)), name
+    for name in ERRORS:
+        assert issubclass(getattr(ogm_lightning, name), ogm_lightning.OGMError), name
+    assert issubclass(ogm_lightning.OGMError, Exception)
+    assert issubclass(ogm_lightning.OGMTask, L.LightningModule)
+    assert issubclass(ogm_lightning.OGMDataModule, L.LightningDataModule)
+    assert inspect.isclass(ogm_lightning.ScheduledSampling)
+    for name, leading in FUNCTIONS.items():
+        fn = getattr(ogm_lightning, name)
+        assert inspect.isfunction(fn), name
+        params = list(inspect.signature(fn).parameters)
+        assert tuple(params[: len(leading)]) == leading, (name, params)
+    # the loss registry maps every documented loss name to something build_loss builds
+    documented = {"l1", "l2", "l1l2", "smooth_l1", "bce", "ssim", "sinkhorn", "sinkhorn_l1"}
+    assert documented <= set(ogm_lightning.LOSSES)
+    for loss in documented:
+        assert isinstance(ogm_lightning.build_loss(loss), nn.Module), loss
+    assert isinstance(ogm_lightning.build_loss("ssim"), ogm_lightning.SSIMLoss)
+
+
+def test_unknown_public_name_raises_attribute_error() -> None:
+    import pytest
+
+    with pytest.raises(AttributeError, match="no attribute 'Nope'"):
+        ogm_lightning.Nope  # noqa: B018
 
 
 def _imports(path: Path) -> set[str]:
