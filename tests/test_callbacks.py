@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 import torch
 
-from callbacks import (
+from ogm_lightning.callbacks import (
     ClassStatistics,
     HorizonCurves,
     OGMSaveConfigCallback,
@@ -22,7 +22,7 @@ from callbacks import (
     SemanticMaps,
     push_config,
 )
-from callbacks import _common as C
+from ogm_lightning.callbacks import _common as C
 from ogm_lightning.channels import SEMANTIC_CLASSES
 from ogm_lightning.errors import ConfigError
 

@@ -242,7 +242,7 @@ def _box_by_definition(
 
 
 def test_ego_round_trip_world_manifest_ego_for(tmp_path: Path) -> None:
-    from callbacks import _common as C
+    from ogm_lightning.callbacks import _common as C
 
     cfg = SyntheticConfig(
         world="evidential", train=1, val=1, test=1, test_long=1, grid_size=32, seed=1,
@@ -264,7 +264,7 @@ def test_ego_round_trip_world_manifest_ego_for(tmp_path: Path) -> None:
 
 
 def test_ego_null_for_toy_and_default_for_old_manifests(tiny_dataset: Path, tmp_path: Path) -> None:
-    from callbacks import _common as C
+    from ogm_lightning.callbacks import _common as C
     from ogm_lightning.channels import DEFAULT_EGO_FOOTPRINT_M
 
     m = load_manifest(tiny_dataset)  # the toy world: no ego vehicle
@@ -402,7 +402,7 @@ def test_import_arrays_memory_is_flat_in_the_number_of_sequences(tmp_path: Path)
 
 
 def test_split_frames_one_definition(tiny_dataset: Path) -> None:
-    from callbacks import _common as C
+    from ogm_lightning.callbacks import _common as C
 
     dm = OGMDataModule(root=str(tiny_dataset), context=3, horizon=2, test_horizon=4, batch_size=2)
     dm.setup("fit")
