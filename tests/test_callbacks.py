@@ -12,7 +12,6 @@ from typing import Any
 import numpy as np
 import pytest
 import torch
-
 from ogm_lightning.callbacks import (
     ClassStatistics,
     HorizonCurves,
@@ -23,6 +22,7 @@ from ogm_lightning.callbacks import (
     push_config,
 )
 from ogm_lightning.callbacks import _common as C
+
 from ogm_lightning.channels import SEMANTIC_CLASSES
 from ogm_lightning.errors import ConfigError
 
