@@ -1,4 +1,4 @@
-"""Project subcommands next to Lightning's: ``prepare``, ``data check|stats``, ``report``."""
+"""Project subcommands next to Lightning's: ``prepare``, ``data check|stats``, ``report``, ``render``."""
 
 from __future__ import annotations
 
@@ -105,6 +105,19 @@ def _parser() -> argparse.ArgumentParser:
         "--baseline", default=None, help="label of the baseline run for relative changes"
     )
     rep.add_argument("--out", default=None, help="directory for the joined CSV / Markdown")
+
+    ren = sub.add_parser("render", help="PNG grids and GIFs of a data set or a predictions dir")
+    ren.add_argument("root", help="data set directory or <run_dir>/predictions")
+    ren.add_argument("--out", default=None, help="output directory (default: <DIR>_render)")
+    ren.add_argument(
+        "--sequences", type=int, nargs="+", default=None, help="indices (default: 0 1 2)"
+    )
+    ren.add_argument(
+        "--channel", default="occupancy", help="a channel name, or 'semantic' (default occupancy)"
+    )
+    ren.add_argument("--split", default=None, help="data sets: split (default test_long)")
+    ren.add_argument("--scale", type=int, default=None, help="tile enlargement (default ~256 px)")
+    ren.add_argument("--fps", type=float, default=2.0, help="GIF frames per second")
     return p
 
 
@@ -117,6 +130,8 @@ def run_project_command(argv: list[str]) -> int:
         return _data(args)
     if args.command == "report":
         return _report(args)
+    if args.command == "render":
+        return _render(args)
     raise ConfigError(f"unknown command {args.command!r}")
 
 
@@ -235,4 +250,20 @@ def _report(args: argparse.Namespace) -> int:
 
     text = join_reports(args.runs, names=args.names, baseline=args.baseline, out_dir=args.out)
     print(text)
+    return 0
+
+
+def _render(args: argparse.Namespace) -> int:
+    from ogm_lightning.render import render
+
+    files = render(
+        args.root,
+        args.out,
+        sequences=args.sequences,
+        channel=args.channel,
+        split=args.split,
+        scale=args.scale,
+        fps=args.fps,
+    )
+    print(f"wrote {len(files)} files to {files[0].parent}")
     return 0

@@ -362,6 +362,11 @@ def test_trainer_predict_with_index_and_context(tmp_path, tiny_dm):
         seq = p.sequence(i)
         np.testing.assert_array_equal(seq["context"], x[:2].numpy())
         np.testing.assert_array_equal(seq["target"], y[2:].numpy())
+    # and a user can look at them
+    from ogm_lightning.render import render
+
+    files = render(tmp_path / "out" / "predictions", sequences=[0])
+    assert [f.name for f in files] == ["seq00000.png", "seq00000.gif"]
 
 
 def test_trainer_predict_rejects_a_wrong_step_output(tmp_path, tiny_dm):
