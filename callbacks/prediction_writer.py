@@ -13,8 +13,10 @@ The callback accepts what ``predict_step`` returns per batch, a mapping with
 The number of rows ``N`` is the length of the predict data loader's data set, read in
 ``on_predict_start``; each batch is written straight into the preallocated memory-mapped arrays
 (memory flat in ``N``). Under DDP each rank writes the rows of its own indices; indices repeated by
-the sampler's padding are written once. ``on_predict_end`` finalises: the directory appears under
-its final name only when every sequence has been written.
+a padding ``DistributedSampler`` (in a loader the user built) are written once; Lightning's own
+predict sampler does not pad, so ranks may get unequal counts (at least one sequence each:
+Lightning refuses a rank with an empty loader). ``on_predict_end``
+finalises: the directory appears under its final name only when every sequence has been written.
 
 Run ``trainer.predict(..., return_predictions=False)`` (or ``--return_predictions false``) so that
 Lightning does not also keep every batch in memory.
@@ -186,7 +188,8 @@ class PredictionWriter(BasePredictionWriter):
     def on_predict_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
         writer = self._writer
         if writer is None:
-            # zero batches on every rank cannot happen for a non-empty split; nothing to finish
+            # no batch at all: Lightning refuses a predict loader that is empty on any rank
+            # (fewer sequences than ranks), so this is only a run that predicted nothing
             return
         writer.save_written(trainer.global_rank)
         trainer.strategy.barrier("prediction_writer_done")

@@ -380,3 +380,76 @@ def test_trainer_predict_rejects_a_wrong_step_output(tmp_path, tiny_dm):
         )
     assert not (tmp_path / "predictions").exists()
     assert not (tmp_path / ".predictions.partial").exists()
+
+
+DDP_SCRIPT = """
+import sys
+import lightning as L
+import torch
+from torch.utils.data import DataLoader, Subset
+from callbacks.prediction_writer import PredictionWriter
+from ogm_lightning.data import OGMDataModule
+from test_predictions import _tiny_task
+
+root, out, n = sys.argv[1], sys.argv[2], int(sys.argv[3])
+torch.manual_seed(0)
+task = _tiny_task()
+dm = OGMDataModule(root=root, context=2, horizon=3, test_horizon=3, batch_size=2)
+dm.setup("fit")
+loader = DataLoader(Subset(dm.dataset("train", 5), range(n)), batch_size=2)
+trainer = L.Trainer(
+    accelerator="cpu", devices=2, strategy="ddp", logger=False, enable_progress_bar=False,
+    enable_checkpointing=False, enable_model_summary=False, callbacks=[PredictionWriter(out)],
+)
+trainer.predict(task, dataloaders=loader, return_predictions=False)
+# one file per rank: the ranks' stdout lines interleave
+with open(f"wrote.rank{trainer.global_rank}", "w") as f:
+    f.write(str(trainer.callbacks[0].written_rows))
+"""
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("n", "rows"), [(5, {"0": "3", "1": "2"}), (6, {"0": "3", "1": "3"})])
+def test_ddp_two_ranks_write_each_sequence_once(tiny_dataset, tmp_path, n, rows):
+    """Real DDP (2 CPU processes). Lightning's predict sampler does not pad: 5 sequences split
+    3 + 2 (rank 0: 0, 2, 4; rank 1: 1, 3), 6 split 3 + 3."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    tests = Path(__file__).resolve().parent
+    script = tmp_path / "ddp_predict.py"
+    script.write_text(DDP_SCRIPT)
+    out = tmp_path / "predictions"
+    env = {
+        **os.environ,
+        "PYTHONPATH": os.pathsep.join([str(tests.parent), str(tests)]),
+        "WANDB_MODE": "disabled",
+        "PYTHONWARNINGS": "ignore",
+        "OMP_NUM_THREADS": "1",
+    }
+    proc = subprocess.run(
+        [sys.executable, str(script), str(tiny_dataset), str(out), str(n)],
+        cwd=tmp_path,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    wrote = {r: (tmp_path / f"wrote.rank{r}").read_text() for r in ("0", "1")}
+    assert wrote == rows, proc.stdout
+    p = load_predictions(validate_predictions(out).root)
+    assert p.manifest.num_sequences == n and p.manifest.extra["world_size"] == 2
+    torch.manual_seed(0)
+    task = _tiny_task().eval()
+    dm = OGMDataModule(root=str(tiny_dataset), context=2, horizon=3, test_horizon=3)
+    dm.setup("fit")
+    ds = dm.dataset("train", 5)
+    with torch.no_grad():
+        for i in range(n):
+            x, y = ds[i]
+            ref = task.predict_step((x[None], y[None]), 0)
+            assert np.abs(p.sequence(i)["preds"] - ref["preds"][0].numpy()).max() <= PREDS_MAX_ERROR
+            np.testing.assert_array_equal(p.sequence(i)["target"], ref["target"][0].numpy())
