@@ -7,6 +7,7 @@ Each is configured in YAML by ``class_path`` (see ``configs/trainer/callbacks.ya
 * :class:`RolloutVideo`: GIF of ground truth beside prediction over the long-test rollout.
 * :class:`HorizonCurves`: every metric against the prediction step, plot + CSV.
 * :class:`ClassStatistics`: the data set's class table, once.
+* :class:`PredictionWriter`: ``predict`` streams its predictions into ``<run_dir>/predictions/``.
 * :class:`OGMSaveConfigCallback` / :func:`push_config`: the resolved CLI config into ``wandb.config``.
 
 Files go to ``<run_dir>/media/…`` and ``<run_dir>/tables/…`` whatever the logger; W&B and
@@ -16,6 +17,7 @@ TensorBoard loggers also receive them. Rendering lives in :mod:`ogm_lightning.vi
 from ogm_lightning.callbacks.class_statistics import ClassStatistics
 from ogm_lightning.callbacks.horizon_curves import HorizonCurves
 from ogm_lightning.callbacks.prediction_grid import PredictionGrid
+from ogm_lightning.callbacks.prediction_writer import PredictionWriter
 from ogm_lightning.callbacks.rollout_video import RolloutVideo
 from ogm_lightning.callbacks.semantic_maps import SemanticMaps
 from ogm_lightning.callbacks.wandb_config import OGMSaveConfigCallback, push_config, resolved_config
@@ -25,6 +27,7 @@ __all__ = [
     "HorizonCurves",
     "OGMSaveConfigCallback",
     "PredictionGrid",
+    "PredictionWriter",
     "RolloutVideo",
     "SemanticMaps",
     "push_config",
