@@ -6,8 +6,8 @@ from pathlib import Path
 
 import lightning as L
 from lightning.pytorch.callbacks import Callback
-from ogm_lightning.callbacks import _common as C
 
+from ogm_lightning.callbacks import _common as C
 from ogm_lightning.data.stats import class_table_rows
 
 COLUMNS = ["split", "class", "samples", "samples_pct", "frames", "frames_pct", "cells", "cells_pct"]

@@ -7,9 +7,9 @@ from pathlib import Path
 import lightning as L
 import numpy as np
 from lightning.pytorch.callbacks import Callback
-from ogm_lightning.callbacks import _common as C
 
 from ogm_lightning import viz
+from ogm_lightning.callbacks import _common as C
 from ogm_lightning.errors import ConfigError
 
 

@@ -6,10 +6,10 @@ from typing import Any
 
 import lightning as L
 import numpy as np
-from ogm_lightning.callbacks import _common as C
-from ogm_lightning.callbacks.prediction_grid import PredictionGrid
 
 from ogm_lightning import viz
+from ogm_lightning.callbacks import _common as C
+from ogm_lightning.callbacks.prediction_grid import PredictionGrid
 from ogm_lightning.channels import SEMANTIC_CLASSES
 from ogm_lightning.errors import ConfigError
 

@@ -12,6 +12,7 @@ from typing import Any
 import numpy as np
 import pytest
 import torch
+
 from ogm_lightning.callbacks import (
     ClassStatistics,
     HorizonCurves,
@@ -22,7 +23,6 @@ from ogm_lightning.callbacks import (
     push_config,
 )
 from ogm_lightning.callbacks import _common as C
-
 from ogm_lightning.channels import SEMANTIC_CLASSES
 from ogm_lightning.errors import ConfigError
 

@@ -265,7 +265,6 @@ def test_ego_round_trip_world_manifest_ego_for(tmp_path: Path) -> None:
 
 def test_ego_null_for_toy_and_default_for_old_manifests(tiny_dataset: Path, tmp_path: Path) -> None:
     from ogm_lightning.callbacks import _common as C
-
     from ogm_lightning.channels import DEFAULT_EGO_FOOTPRINT_M
 
     m = load_manifest(tiny_dataset)  # the toy world: no ego vehicle

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import torch
 
-from callbacks.prediction_writer import PredictionWriter
+from ogm_lightning.callbacks.prediction_writer import PredictionWriter
 from ogm_lightning.channels import STORAGE_SCALE
 from ogm_lightning.data import OGMDataModule
 from ogm_lightning.data.predictions import (
@@ -387,7 +387,7 @@ import sys
 import lightning as L
 import torch
 from torch.utils.data import DataLoader, Subset
-from callbacks.prediction_writer import PredictionWriter
+from ogm_lightning.callbacks.prediction_writer import PredictionWriter
 from ogm_lightning.data import OGMDataModule
 from test_predictions import _tiny_task
 
