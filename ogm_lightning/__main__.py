@@ -2,7 +2,8 @@
 
 Lightning subcommands (LightningCLI): ``fit``, ``validate``, ``test``, ``predict``.
 Project subcommands: ``prepare`` (write a data set), ``data check|stats`` (validate / class table),
-``report`` (join the test tables of several runs).
+``report`` (join the test tables of several runs), ``toy`` (the study's toy experiments),
+``ablate`` (run an ablation file's runs one after another, then their table).
 
 Errors a user can cause (:class:`~ogm_lightning.errors.OGMError`) are printed as one message,
 without a traceback, and exit with status 2.
@@ -13,7 +14,7 @@ from __future__ import annotations
 import os
 import sys
 
-PROJECT_COMMANDS = ("prepare", "data", "report")
+PROJECT_COMMANDS = ("prepare", "data", "report", "toy", "ablate")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -1,4 +1,5 @@
-"""Project subcommands next to Lightning's: ``prepare``, ``data check|stats``, ``report``."""
+"""Project subcommands next to Lightning's: ``prepare``, ``data check|stats``, ``report``,
+``toy`` (the study's toy experiments), ``ablate`` (run an ablation file, then its table)."""
 
 from __future__ import annotations
 
@@ -105,6 +106,19 @@ def _parser() -> argparse.ArgumentParser:
         "--baseline", default=None, help="label of the baseline run for relative changes"
     )
     rep.add_argument("--out", default=None, help="directory for the joined CSV / Markdown")
+
+    toy = sub.add_parser("toy", help="run a toy experiment of the study (CSV + PNG)")
+    toy.add_argument("name", help="sliding-square, pdf-to-cdf or noise-to-gaussian")
+    toy.add_argument("--out", required=True, help="directory for the CSV and PNG files")
+    toy.add_argument("--quick", action="store_true", help="small sizes and steps (seconds)")
+    toy.add_argument("--max-m", type=int, default=None, help="pdf-to-cdf: largest bin count")
+    toy.add_argument("--repeats", type=int, default=None, help="pdf-to-cdf: repeats per m")
+
+    abl = sub.add_parser("ablate", help="run the runs of an ablation file, then its table")
+    abl.add_argument("config", help="ablation YAML (configs/ablation/*.yaml)")
+    abl.add_argument("--print", action="store_true", help="only print the commands, one a line")
+    abl.add_argument("--only", nargs="*", default=None, help="run only these runs (by name)")
+    abl.add_argument("--out", default=None, help="output directory (default: the file's out)")
     return p
 
 
@@ -117,6 +131,18 @@ def run_project_command(argv: list[str]) -> int:
         return _data(args)
     if args.command == "report":
         return _report(args)
+    if args.command == "toy":
+        from ogm_lightning.toy import run_toy
+
+        for path in run_toy(
+            args.name, args.out, quick=args.quick, max_m=args.max_m, repeats=args.repeats
+        ):
+            print(f"wrote {path}")
+        return 0
+    if args.command == "ablate":
+        from ogm_lightning.ablate import main as ablate_main
+
+        return ablate_main(args.config, print_only=args.print, only=args.only, out=args.out)
     raise ConfigError(f"unknown command {args.command!r}")
 
 

@@ -1,0 +1,28 @@
+# Head ablation on the evidential world (thesis §4.3 and its future work), all heads trained with
+# L1: occupancy only; + all six semantic classes from one 7-channel 1x1 convolution (the study's
+# multi-task network); separate occupancy and semantic heads; separate heads + class balance.
+#
+#   python -m ogm_lightning ablate configs/ablation/cpu-semantic-study.yaml          # run + table
+#   python -m ogm_lightning ablate configs/ablation/cpu-semantic-study.yaml --print  # commands only
+#
+# CPU-sized: the default model of configs/default.yaml, batch 8, 16 batches per epoch, 12 epochs
+# (with configs/ablation/cpu-toy-loss-study.yaml about 2 hours on 2 CPU cores). The heads come
+# from configs/heads/*.yaml. The table compares every head on the channels it predicts; the
+# occupancy rows compare all four (baseline: occupancy only).
+out: runs/ablation/cpu-semantic-study
+baseline: occupancy
+args:
+  data.synthetic.world: evidential
+  data.batch_size: 8
+  trainer.max_epochs: 12
+  trainer.limit_train_batches: 16
+  trainer.limit_val_batches: 5
+runs:
+  - name: occupancy
+    configs: [configs/heads/occupancy.yaml]
+  - name: semantic7
+    configs: [configs/heads/study_semantic.yaml]
+  - name: separate
+    configs: [configs/heads/separate.yaml]
+  - name: separate_balanced
+    configs: [configs/heads/separate_balanced.yaml]

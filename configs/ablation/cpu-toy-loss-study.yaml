@@ -1,0 +1,37 @@
+# Thesis Table 4.1 on CPU: the toy world (one crossing pedestrian among parked cars), occupancy
+# only, trained with L1, SSIM (11x11 window), Sinkhorn (blur 0.01) and Sinkhorn + L1 (blur 0.01).
+#
+#   python -m ogm_lightning ablate configs/ablation/cpu-toy-loss-study.yaml          # run + table
+#   python -m ogm_lightning ablate configs/ablation/cpu-toy-loss-study.yaml --print  # commands only
+#
+# CPU-sized, not the study's GPU preset: the default model of configs/default.yaml (PredRNN++,
+# 2 layers of 16, 3x3 filters, patch 4), batch 8, 16 batches per epoch (the study's toy epochs
+# are 16 batches, of 16), 12 epochs; the study's 200 epochs are
+# `--config configs/experiment/study_gpu.yaml` on a GPU. With configs/ablation/cpu-semantic-study.yaml
+# it is sized for about 2 hours on 2 CPU cores (Sinkhorn at blur 0.01 costs several L1 steps).
+# Every run is tested 5 -> 5 and 5 -> 15 on its last.ckpt; the table reports mean ± std over
+# test sequences and the change against L1 in per cent.
+out: runs/ablation/cpu-toy-loss-study
+baseline: l1
+args:
+  data.synthetic.world: toy
+  data.batch_size: 8
+  trainer.max_epochs: 12
+  trainer.limit_train_batches: 16
+  trainer.limit_val_batches: 5
+runs:
+  - name: l1
+    args:
+      model.heads: [{name: occupancy, channels: [occupancy], activation: identity, loss: {name: l1}}]
+  - name: ssim
+    args:
+      model.heads:
+        - {name: occupancy, channels: [occupancy], activation: identity, loss: {name: ssim, window_size: 11, form: half}}
+  - name: sinkhorn
+    args:
+      model.heads:
+        - {name: occupancy, channels: [occupancy], activation: identity, loss: {name: sinkhorn, blur: 0.01, scaling: 0.5}}
+  - name: sinkhorn_l1
+    args:
+      model.heads:
+        - {name: occupancy, channels: [occupancy], activation: identity, loss: {name: sinkhorn_l1, blur: 0.01, scaling: 0.5, l1_weight: 1.0}}

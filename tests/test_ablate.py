@@ -1,0 +1,217 @@
+"""The ablation runner: parsing (list, grid, errors), --print, and on two tiny runs the real CLI:
+an interrupted run resumes from last.ckpt, finished runs are skipped, the table is joined."""
+
+from __future__ import annotations
+
+import csv
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+from conftest import TINY_MODEL
+
+from ogm_lightning.ablate import DONE_MARKER, FIT_MARKER, AblationError, load_ablation
+
+REPO = Path(__file__).resolve().parent.parent
+
+
+def _write(path: Path, doc: dict) -> Path:
+    path.write_text(yaml.safe_dump(doc, sort_keys=False))
+    return path
+
+
+def test_list_and_grid_runs(tmp_path: Path) -> None:
+    f = _write(
+        tmp_path / "abl.yaml",
+        {
+            "out": str(tmp_path / "out"),
+            "baseline": "l1-small",
+            "configs": ["configs/heads/occupancy.yaml"],
+            "args": {"trainer.max_epochs": 2, "trainer.logger": False},
+            "fit_args": ["--trainer.limit_train_batches=3"],
+            "runs": [{"name": "single", "args": {"model.heads": [{"name": "o", "loss": "l1"}]}}],
+            "grid": {
+                "loss": {"l1": {"configs": ["configs/heads/separate.yaml"]}, "ssim": {}},
+                "lr": {"small": {"args": {"model.lr": 1e-4}}, "big": {"args": {"model.lr": 0.01}}},
+            },
+        },
+    )
+    abl = load_ablation(f)
+    assert [r.name for r in abl.runs] == ["single", "l1-small", "l1-big", "ssim-small", "ssim-big"]
+    assert abl.baseline == "l1-small" and abl.out == tmp_path / "out"
+    single = abl.runs[0]
+    assert single.args == [
+        "--trainer.max_epochs=2",
+        "--trainer.logger=false",
+        '--model.heads=[{"name": "o", "loss": "l1"}]',
+    ]
+    fit = abl.fit_command(abl.runs[1])
+    assert fit[1:4] == ["-m", "ogm_lightning", "fit"]
+    configs = [fit[i + 1] for i, a in enumerate(fit) if a == "--config"]
+    assert [Path(c).name for c in configs] == ["occupancy.yaml", "separate.yaml"]
+    assert "--model.lr=0.0001" in fit and "--trainer.limit_train_batches=3" in fit
+    assert fit[-1] == f"--run_dir={tmp_path / 'out' / 'l1-small'}"
+    test = abl.test_command(abl.runs[1])
+    assert "--trainer.limit_train_batches=3" not in test
+    assert test[-1] == f"--ckpt_path={tmp_path / 'out' / 'l1-small' / 'checkpoints' / 'last.ckpt'}"
+
+
+@pytest.mark.parametrize(
+    "doc, match",
+    [
+        ({"runs": [{"name": "a"}], "oops": 1}, "unknown keys \\['oops'\\]"),
+        ({"runs": [{"name": "a", "configs": ["configs/nope.yaml"]}]}, "runs\\[0\\].configs\\[0\\]"),
+        ({"runs": [{"name": "a"}, {"name": "a"}]}, "repeated: \\['a'\\]"),
+        ({"runs": [{"name": "a"}], "baseline": "b"}, "baseline 'b' is not a run"),
+        ({"runs": [{"name": "a/b"}]}, "run name 'a/b'"),
+        ({"runs": [{"name": "a", "args": ["trainer.max_epochs=1"]}]}, "runs\\[0\\].args\\[0\\]"),
+        ({}, "no runs"),
+    ],
+)
+def test_bad_files(tmp_path: Path, doc: dict, match: str) -> None:
+    with pytest.raises(AblationError, match=match):
+        load_ablation(_write(tmp_path / "bad.yaml", doc))
+
+
+def _ablate(*args: str, cwd: Path) -> subprocess.CompletedProcess:
+    env = {
+        **os.environ,
+        "WANDB_MODE": "disabled",
+        "PYTHONWARNINGS": "ignore",
+        "PYTHONPATH": str(REPO),
+        "OGM_LIGHTNING_CACHE": str(cwd / "cache"),
+    }
+    p = subprocess.run(
+        [sys.executable, "-m", "ogm_lightning", "ablate", *args],
+        cwd=cwd,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert p.returncode == 0, f"STDOUT:\n{p.stdout[-4000:]}\nSTDERR:\n{p.stderr[-4000:]}"
+    return p
+
+
+def test_two_tiny_runs_resume_skip_and_table(tiny_dataset: Path, tmp_path: Path) -> None:
+    import torch
+
+    out = tmp_path / "out"
+    f = _write(
+        tmp_path / "tiny.yaml",
+        {
+            "out": str(out),
+            "baseline": "l1",
+            "args": [
+                f"--data.root={tiny_dataset}",
+                *TINY_MODEL,
+                "--trainer.max_epochs=2",
+                "--trainer.logger=false",
+                "--trainer.callbacks=[]",
+            ],
+            "runs": [
+                {"name": "l1"},
+                {
+                    "name": "l2",
+                    "args": {
+                        "model.heads": [
+                            {"name": "occupancy", "channels": ["occupancy"], "loss": "l2"}
+                        ]
+                    },
+                },
+            ],
+        },
+    )
+    # --print: one line per run, fit && test && marker
+    lines = _ablate(str(f), "--print", cwd=tmp_path).stdout.strip().splitlines()
+    assert len(lines) == 2 and all(" fit " in ln and " test " in ln for ln in lines)
+    assert f"--run_dir={out / 'l2'}" in lines[1] and DONE_MARKER in lines[1]
+
+    # interrupt "l2" after one of its two epochs: a fit of one epoch leaves last.ckpt only
+    abl = load_ablation(f)
+    l2 = abl.runs[1]
+    subprocess.run(
+        [*abl.fit_command(l2), "--trainer.max_epochs=1"],
+        cwd=tmp_path,
+        env={**os.environ, "WANDB_MODE": "disabled", "PYTHONPATH": str(REPO)},
+        check=True,
+        capture_output=True,
+        timeout=600,
+    )
+    last = out / "l2" / "checkpoints" / "last.ckpt"
+    assert torch.load(last, map_location="cpu", weights_only=False)["global_step"] == 3
+    assert abl.status(l2) == "interrupted"
+    resumed = _ablate(str(f), "--print", cwd=tmp_path).stdout.splitlines()[1]
+    assert f"--ckpt_path={last}" in resumed.split(" && ")[0]
+
+    p = _ablate(str(f), cwd=tmp_path)
+    assert "[l2] resuming from last.ckpt" in p.stdout and "[l1] fit" in p.stdout
+    # the resumed run went on to epoch 2 (6 steps), not from scratch (which would also give 6
+    # steps but without the resume line above) -- and a fresh fit of l1 also has 6 steps
+    assert torch.load(last, map_location="cpu", weights_only=False)["global_step"] == 6
+    for name in ("l1", "l2"):
+        assert (out / name / DONE_MARKER).is_file() and (out / name / FIT_MARKER).is_file()
+        assert (out / name / "tables" / "metrics.csv").is_file()
+    assert "baseline" in p.stdout and "%" in p.stdout and "T = 15" in p.stdout
+    assert f"--ckpt_path={last}" in p.stdout  # the resumed fit's command line
+    with (out / "comparison.csv").open() as fh:
+        rows = list(csv.DictReader(fh))
+    runs = {r["run"] for r in rows}
+    assert {"l1", "l2"} <= runs
+    for r in rows:
+        if r["run"] == "l1":
+            assert r["mse_change_pct"] == ""
+        if r["run"] == "l2":
+            assert r["mse_change_pct"] != ""
+            base = next(
+                b
+                for b in rows
+                if b["run"] == "l1" and (b["horizon"], b["channel"]) == (r["horizon"], r["channel"])
+            )
+            want = (
+                100
+                * (float(r["mse_mean"]) - float(base["mse_mean"]))
+                / abs(float(base["mse_mean"]))
+            )
+            assert float(r["mse_change_pct"]) == pytest.approx(want, rel=1e-6)
+
+    # everything finished: a rerun skips both runs (no fit, no test) and prints the table again
+    again = _ablate(str(f), cwd=tmp_path)
+    assert again.stdout.count("skipped") == 2
+    commands = [ln for ln in again.stdout.splitlines() if ln.startswith("+ ")]
+    assert len(commands) == 1 and " report " in commands[0], commands
+    assert "baseline" in again.stdout
+    assert _ablate(str(f), "--print", cwd=tmp_path).stdout.strip() == ""
+
+
+SHIPPED = ["cpu-toy-loss-study", "cpu-semantic-study"]
+
+
+@pytest.mark.parametrize("name", SHIPPED)
+def test_shipped_ablations_load(name: str) -> None:
+    abl = load_ablation(REPO / "configs" / "ablation" / f"{name}.yaml")
+    assert len(abl.runs) == 4 and abl.baseline == abl.runs[0].name
+    assert abl.out == Path("runs") / "ablation" / name
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", SHIPPED)
+def test_shipped_ablations_print_config(name: str, tmp_path: Path) -> None:
+    abl = load_ablation(REPO / "configs" / "ablation" / f"{name}.yaml", out=tmp_path)
+    env = {**os.environ, "WANDB_MODE": "disabled", "PYTHONPATH": str(REPO)}
+    for run in abl.runs:
+        p = subprocess.run(
+            [*abl.fit_command(run), "--print_config"],
+            cwd=REPO,
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=300,
+        )
+        assert p.returncode == 0, p.stderr[-3000:]
+        cfg = yaml.safe_load(p.stdout)
+        assert cfg["run_dir"] == str(tmp_path / run.name)
+        assert cfg["data"]["synthetic"]["world"] == ("toy" if "toy" in name else "evidential")
