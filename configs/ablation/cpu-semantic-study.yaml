@@ -5,16 +5,16 @@
 #   python -m ogm_lightning ablate configs/ablation/cpu-semantic-study.yaml          # run + table
 #   python -m ogm_lightning ablate configs/ablation/cpu-semantic-study.yaml --print  # commands only
 #
-# CPU-sized: the default model of configs/default.yaml, batch 8, 16 batches per epoch, 12 epochs
-# (with configs/ablation/cpu-toy-loss-study.yaml about 2 hours on 2 CPU cores). The heads come
-# from configs/heads/*.yaml. The table compares every head on the channels it predicts; the
-# occupancy rows compare all four (baseline: occupancy only).
+# CPU-sized: the default model of configs/default.yaml, batch 8, 16 batches per epoch, 8 epochs
+# (with configs/ablation/cpu-toy-loss-study.yaml about 2 hours on 2 CPU cores; see the sizing
+# note there). The heads come from configs/heads/*.yaml. The table compares every head on the
+# channels it predicts; the occupancy rows compare all four (baseline: occupancy only).
 out: runs/ablation/cpu-semantic-study
 baseline: occupancy
 args:
   data.synthetic.world: evidential
   data.batch_size: 8
-  trainer.max_epochs: 12
+  trainer.max_epochs: 8
   trainer.limit_train_batches: 16
   trainer.limit_val_batches: 5
 runs:

@@ -6,9 +6,12 @@
 #
 # CPU-sized, not the study's GPU preset: the default model of configs/default.yaml (PredRNN++,
 # 2 layers of 16, 3x3 filters, patch 4), batch 8, 16 batches per epoch (the study's toy epochs
-# are 16 batches, of 16), 12 epochs; the study's 200 epochs are
-# `--config configs/experiment/study_gpu.yaml` on a GPU. With configs/ablation/cpu-semantic-study.yaml
-# it is sized for about 2 hours on 2 CPU cores (Sinkhorn at blur 0.01 costs several L1 steps).
+# are 16 batches, of 16), 8 epochs; the study's 200 epochs are
+# `--config configs/experiment/study_gpu.yaml` on a GPU.
+# Sizing (an estimate, not measured end to end): 8 x 16 = 128 steps per run; with Sinkhorn at
+# blur 0.01 about 10 L1 steps (the performance issue's figure) this study is ~22 L1-run
+# equivalents and cpu-semantic-study.yaml ~4, i.e. ~3300 L1 steps: about 2 hours on 2 cores if an
+# L1 step takes ~2 s there. Time one epoch first and scale trainer.max_epochs to your machine.
 # Every run is tested 5 -> 5 and 5 -> 15 on its last.ckpt; the table reports mean ± std over
 # test sequences and the change against L1 in per cent.
 out: runs/ablation/cpu-toy-loss-study
@@ -16,7 +19,7 @@ baseline: l1
 args:
   data.synthetic.world: toy
   data.batch_size: 8
-  trainer.max_epochs: 12
+  trainer.max_epochs: 8
   trainer.limit_train_batches: 16
   trainer.limit_val_batches: 5
 runs:

@@ -16,7 +16,11 @@ row of ``m`` cells; the bins sit at ``(j + 0.5) / m`` in the unit interval). No 
 formulation is used. **Blur**: the study names none for this experiment; we use ``0.05``, the
 default of geomloss' ``SamplesLoss`` (the library the study used), i.e. ``0.05 m`` bins. At that
 blur the project's solver runs every annealing step as a dense ``m x m`` product, so ``m = 8192``
-runs (about ``m^2`` work per Sinkhorn iteration), only slowly on a CPU.
+runs (about ``m^2`` work per Sinkhorn iteration), only slowly on a CPU: measured on one shared
+CPU thread, a Sinkhorn step (forward + backward) took 0.18 s at ``m = 1024`` and 18 s at ``m =
+8192`` (about 5 hours per repeat of 1000 steps). On a CPU, ``--max-m 1024`` (5 repeats: about
+4 minutes of Sinkhorn training per repeat, ~20-30 minutes in all) is the cap that fits half an
+hour.
 """
 
 from __future__ import annotations
