@@ -198,7 +198,8 @@ def _scenario_png(res: SlidingSquareResult, path: Path) -> Path:
     fig = new_figure(4.0, 4.0)
     ax = fig.add_subplot(1, 1, 1)
     rgb = np.zeros((*res.target.shape, 3))
-    moving = res.predictions.max(axis=0) - (res.predictions.min(axis=0))
+    # the cells the moving square visits: the predictions of the square alone (scenario 1)
+    moving = scenario(1, size=res.target.shape[0])[1].max(axis=0)
     fixed = res.predictions.min(axis=0)
     rgb[moving > 0] = (0.1, 0.3, 1.0)  # blue: cells the moving square visits
     rgb[(res.target > 0) & (fixed == 0)] = (1.0, 0.9, 0.1)  # yellow: GT only (false negative)
