@@ -304,16 +304,20 @@ def _run(cmd: list[str], run: AblationRun) -> None:
         )
 
 
+def _select(ablation: Ablation, only: Sequence[str] | None) -> list[AblationRun]:
+    if not only:
+        return list(ablation.runs)
+    names = [r.name for r in ablation.runs]
+    bad = [n for n in only if n not in names]
+    if bad:
+        raise AblationError(f"{ablation.path}: --only names unknown runs {bad}; runs: {names}")
+    return [r for r in ablation.runs if r.name in only]
+
+
 def run_ablation(ablation: Ablation, *, only: Sequence[str] | None = None) -> str:
-    """Run every unfinished run (or those in ``only``), then return the joined table's text."""
-    selected = ablation.runs
-    if only:
-        names = [r.name for r in ablation.runs]
-        bad = [n for n in only if n not in names]
-        if bad:
-            raise AblationError(f"{ablation.path}: --only names unknown runs {bad}; runs: {names}")
-        selected = [r for r in ablation.runs if r.name in only]
-    for run in selected:
+    """Run every unfinished run (or those in ``only``), then return the joined table's text
+    (or, while some runs are unfinished, a line naming them)."""
+    for run in _select(ablation, only):
         state = ablation.status(run)
         rd = ablation.run_dir(run)
         if state == "done":
@@ -344,11 +348,11 @@ def run_ablation(ablation: Ablation, *, only: Sequence[str] | None = None) -> st
     return str(table)
 
 
-def print_commands(ablation: Ablation) -> list[str]:
+def print_commands(ablation: Ablation, *, only: Sequence[str] | None = None) -> list[str]:
     """One shell line per unfinished run: ``fit && test && touch marker`` (fit left out once
     fitted)."""
     lines = []
-    for run in ablation.runs:
+    for run in _select(ablation, only):
         state = ablation.status(run)
         if state == "done":
             continue
@@ -372,7 +376,7 @@ def main(
     """The ``ablate`` subcommand; returns the exit status."""
     ablation = load_ablation(config, out=out)
     if print_only:
-        for line in print_commands(ablation):
+        for line in print_commands(ablation, only=only):
             print(line)
         return 0
     print(run_ablation(ablation, only=only))

@@ -59,6 +59,15 @@ def test_list_and_grid_runs(tmp_path: Path) -> None:
     assert test[-1] == f"--ckpt_path={tmp_path / 'out' / 'l1-small' / 'checkpoints' / 'last.ckpt'}"
 
 
+def test_only_unknown_run(tmp_path: Path) -> None:
+    from ogm_lightning.ablate import print_commands
+
+    abl = load_ablation(_write(tmp_path / "a.yaml", {"runs": [{"name": "a"}, {"name": "b"}]}))
+    assert len(print_commands(abl, only=["b"])) == 1
+    with pytest.raises(AblationError, match="unknown runs \\['c'\\]"):
+        print_commands(abl, only=["c"])
+
+
 @pytest.mark.parametrize(
     "doc, match",
     [
@@ -129,6 +138,8 @@ def test_two_tiny_runs_resume_skip_and_table(tiny_dataset: Path, tmp_path: Path)
     lines = _ablate(str(f), "--print", cwd=tmp_path).stdout.strip().splitlines()
     assert len(lines) == 2 and all(" fit " in ln and " test " in ln for ln in lines)
     assert f"--run_dir={out / 'l2'}" in lines[1] and DONE_MARKER in lines[1]
+    only = _ablate(str(f), "--print", "--only", "l2", cwd=tmp_path).stdout.strip().splitlines()
+    assert only == lines[1:]
 
     # interrupt "l2" after one of its two epochs: a fit of one epoch leaves last.ckpt only
     abl = load_ablation(f)
