@@ -1,9 +1,18 @@
-"""SSIM loss through kornia, applied per frame and channel.
+"""SSIM loss, applied per frame and channel: kornia's definition, computed with matrix products.
 
-The SSIM map comes from :func:`kornia.metrics.ssim` on ``(B*T, C, H, W)`` (each channel of each
+The SSIM map is that of :func:`kornia.metrics.ssim` on ``(B*T, C, H, W)`` (each channel of each
 frame on its own): a Gaussian window of ``window_size`` taps with sigma 1.5 (kornia's fixed sigma,
 as in torchgeometry, which the study used -- so windows much wider than ~11 change little), reflect
-padding (``'same'``), data range ``max_val = 1``.
+padding (``'same'``), data range ``max_val = 1``, ``C1 = (0.01 max_val)^2``, ``C2 = (0.03
+max_val)^2``, ``SSIM = num / (den + 1e-12)``. The tests check it against kornia to 1e-5.
+
+**How it is computed.** The separable Gaussian filter with reflect padding is a linear map along
+each axis, i.e. a banded ``(H, H)`` matrix ``A_H`` (and ``A_W``) with the reflected taps folded
+back into the band: ``filter(X) = A_H X A_W^T``. The five moment maps (``x, y, x^2, y^2, xy``) of
+all frames are filtered by two batched GEMMs; the elementwise SSIM tail and its hand-written
+backward (``ssim_map`` is a :class:`torch.autograd.Function`) run in few passes, and the backward
+filters the five cotangent maps with the transposed band matrices. Inputs in half precision are
+computed in float32 with autocast off (moments of half-precision grids lose too many digits).
 
 Which loss is returned (option ``form``):
 
@@ -16,13 +25,15 @@ The map is averaged over the cells of each frame, giving per-frame values ``(B, 
 
 from __future__ import annotations
 
-import kornia
+import functools
+
 import torch
 
 from ogm_lightning.errors import ConfigError
 
 from ._base import GridLoss
 from ._validation import (
+    bool_option,
     check_pair,
     check_reduction,
     choice_option,
@@ -31,9 +42,162 @@ from ._validation import (
     reduce_frames,
 )
 
-__all__ = ["SSIM_FORMS", "SSIMLoss", "check_window_size", "ssim_loss"]
+__all__ = ["SSIM_FORMS", "SSIMLoss", "check_window_size", "filter_matrix", "ssim_loss", "ssim_map"]
 
 SSIM_FORMS: tuple[str, ...] = ("half", "one_minus")
+
+
+SIGMA = 1.5
+"""Standard deviation of the Gaussian window in cells (kornia's and torchgeometry's)."""
+
+_EPS = 1e-12  # kornia's eps in the denominator
+
+
+@functools.lru_cache(maxsize=32)
+def _filter_matrix_cached(n: int, window_size: int, dtype: torch.dtype) -> torch.Tensor:
+    r = window_size // 2
+    x = torch.arange(window_size, dtype=torch.float64) - r
+    g = torch.exp(-(x**2) / (2 * SIGMA**2))
+    g = g / g.sum()
+    rows = torch.arange(n)[:, None].expand(n, window_size)
+    src = rows + torch.arange(window_size)[None, :] - r
+    # reflect padding without repeating the edge cell: -1 -> 1, n -> n - 2 (needs r < n)
+    src = torch.where(src < 0, -src, src)
+    src = torch.where(src > n - 1, 2 * (n - 1) - src, src)
+    a = torch.zeros(n, n, dtype=torch.float64)
+    a.index_put_((rows.reshape(-1), src.reshape(-1)), g.repeat(n), accumulate=True)
+    return a.to(dtype)
+
+
+def filter_matrix(
+    n: int,
+    window_size: int,
+    *,
+    dtype: torch.dtype = torch.float32,
+    device: torch.device | str = "cpu",
+) -> torch.Tensor:
+    """``(n, n)`` matrix ``A`` of the 1-D Gaussian filter (sigma 1.5) with reflect padding.
+
+    ``(A @ v)[i] = sum_k g[k] v[reflect(i + k - r)]`` with ``r = window_size // 2`` and ``g`` the
+    normalised window; requires ``window_size`` odd and ``r < n``.
+    """
+    if window_size // 2 >= n:
+        raise ConfigError(
+            f"loss 'ssim': window_size {window_size} needs a grid side > {window_size // 2}, got {n}"
+        )
+    return _filter_matrix_cached(n, window_size, dtype).to(device)
+
+
+def _filter(x: torch.Tensor, a_h: torch.Tensor, a_w_t: torch.Tensor) -> torch.Tensor:
+    """``A_H X A_W^T`` for every ``(H, W)`` slice of ``x`` ``(..., H, W)``."""
+    H, W = x.shape[-2:]
+    y = (x.reshape(-1, W) @ a_w_t).view(x.shape)
+    return torch.matmul(a_h, y)
+
+
+def _moments(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+    return torch.stack((x, y, x * x, y * y, x * y))
+
+
+def _forward_tail(m: torch.Tensor, c1: float, c2: float) -> torch.Tensor:
+    """SSIM from the five filtered moments ``m = (mu1, mu2, E[x^2], E[y^2], E[xy])``."""
+    # kornia's grouping: each variance is formed on its own (E[x^2] - mu^2 cancels)
+    mu1, mu2, e11, e22, e12 = m.unbind(0)
+    mu1_sq, mu2_sq, mu12 = mu1 * mu1, mu2 * mu2, mu1 * mu2
+    num = (2 * mu12 + c1) * (2 * (e12 - mu12) + c2)
+    return num / ((mu1_sq + mu2_sq + c1) * ((e11 - mu1_sq) + (e22 - mu2_sq) + c2) + _EPS)
+
+
+def _backward_tail(m: torch.Tensor, grad: torch.Tensor, c1: float, c2: float) -> torch.Tensor:
+    """Cotangents of the five moments, ``(5, ...)``, given the cotangent ``grad`` of SSIM.
+
+    With ``A1 = 2 mu1 mu2 + C1``, ``A2 = 2 s12 + C2``, ``B1 = mu1^2 + mu2^2 + C1``, ``B2 = s11 +
+    s22 + C2``, ``D = B1 B2 + eps``, ``S = A1 A2 / D``: ``dS/dmu1 = 2 mu2 (A2 - A1) / D + 2 mu1 S
+    (B1 - B2) / D`` (``mu1 <-> mu2`` for ``dS/dmu2``), ``dS/dE[x^2] = dS/dE[y^2] = -S B1 / D``,
+    ``dS/dE[xy] = 2 A1 / D``.
+    """
+    mu1, mu2, e11, e22, e12 = m.unbind(0)
+    mu1_sq, mu2_sq, mu12 = mu1 * mu1, mu2 * mu2, mu1 * mu2
+    a1 = 2 * mu12 + c1
+    a2 = 2 * (e12 - mu12) + c2
+    b1 = mu1_sq + mu2_sq + c1
+    b2 = (e11 - mu1_sq) + (e22 - mu2_sq) + c2
+    inv_d = 1.0 / (b1 * b2 + _EPS)
+    g = grad * inv_d
+    sg = a1 * a2 * inv_d * g  # S * grad / D
+    da = (a2 - a1) * g
+    db = (b1 - b2) * sg
+    d_sq = -b1 * sg
+    return torch.stack(
+        (2 * (mu2 * da + mu1 * db), 2 * (mu1 * da + mu2 * db), d_sq, d_sq, 2 * a1 * g)
+    )
+
+
+def _backward_inputs(
+    dm: torch.Tensor, x: torch.Tensor, y: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Chain rule through the moments ``(x, y, x^2, y^2, xy)``."""
+    return dm[0] + 2 * x * dm[2] + y * dm[4], dm[1] + 2 * y * dm[3] + x * dm[4]
+
+
+_ELEMENTWISE = {
+    "moments": _moments,
+    "forward": _forward_tail,
+    "backward": _backward_tail,
+    "inputs": _backward_inputs,
+}
+_COMPILED: dict[str, object] = {}
+
+
+def _elementwise(name: str, fused: bool):  # noqa: ANN202 - returns one of the functions above
+    """The elementwise stage ``name``, eager or fused into one kernel by ``torch.compile``."""
+    if not fused:
+        return _ELEMENTWISE[name]
+    if name not in _COMPILED:
+        _COMPILED[name] = torch.compile(_ELEMENTWISE[name], dynamic=False)
+    return _COMPILED[name]
+
+
+class _SSIMMap(torch.autograd.Function):
+    @staticmethod
+    def forward(ctx, x, y, a_h, a_w, c1, c2, fused):  # type: ignore[override]
+        m = _filter(_elementwise("moments", fused)(x, y), a_h, a_w.T)
+        ctx.save_for_backward(x, y, a_h, a_w, m)
+        ctx.options = (c1, c2, fused)
+        return _elementwise("forward", fused)(m, c1, c2)
+
+    @staticmethod
+    def backward(ctx, grad):  # type: ignore[override]
+        x, y, a_h, a_w, m = ctx.saved_tensors
+        c1, c2, fused = ctx.options
+        d = _elementwise("backward", fused)(m, grad.contiguous(), c1, c2)
+        dx, dy = _elementwise("inputs", fused)(_filter(d, a_h.T, a_w), x, y)
+        return dx, dy, None, None, None, None, None
+
+
+def ssim_map(
+    img1: torch.Tensor,
+    img2: torch.Tensor,
+    window_size: int,
+    max_val: float = 1.0,
+    *,
+    compile: bool = False,
+) -> torch.Tensor:
+    """SSIM map of ``(..., H, W)`` images, equal to :func:`kornia.metrics.ssim` (``'same'``).
+
+    Differentiable in both images; computed in float32 (float64 for float64 inputs) with autocast
+    off, returned in that dtype. ``compile=True`` fuses each elementwise stage (moments, SSIM,
+    its derivative, chain rule) into one kernel with ``torch.compile`` -- the same arithmetic,
+    about 10x less memory traffic, after a one-off compilation of ~30 s per input shape.
+    """
+    H, W = img1.shape[-2:]
+    dtype = torch.promote_types(torch.promote_types(img1.dtype, img2.dtype), torch.float32)
+    with torch.autocast(device_type=img1.device.type, enabled=False):
+        x, y = img1.to(dtype).contiguous(), img2.to(dtype).contiguous()
+        a_h = filter_matrix(H, window_size, dtype=dtype, device=x.device)
+        a_w = filter_matrix(W, window_size, dtype=dtype, device=x.device)
+        c1, c2 = (0.01 * max_val) ** 2, (0.03 * max_val) ** 2
+        return _SSIMMap.apply(x, y, a_h, a_w, c1, c2, compile)
 
 
 def check_window_size(
@@ -65,6 +229,7 @@ def ssim_loss(
     max_val: float = 1.0,
     weight: torch.Tensor | None = None,
     reduction: str = "mean",
+    compile: bool = False,
 ) -> torch.Tensor:
     """SSIM dissimilarity between ``pred`` and ``target``, per frame and channel.
 
@@ -77,6 +242,9 @@ def ssim_loss(
             multiplying the per-frame losses (SSIM compares windows, so there is no per-cell weight).
         reduction: ``"mean"`` -- mean over samples, frames and channels (a scalar); ``"none"`` --
             ``(B, T, C)``.
+        compile: fuse the elementwise stages with ``torch.compile`` (see :func:`ssim_map`).
+
+    Returns float32 (float64 for float64 inputs) whatever the autocast state.
     """
     B, T, C, H, W = check_pair(pred, target, "ssim")
     check_window_size(window_size, height=H, width=W)
@@ -85,8 +253,12 @@ def ssim_loss(
     check_reduction(reduction, "ssim")
     w = frame_weight(weight, (B, T, C, H, W), "ssim")
 
-    smap = kornia.metrics.ssim(
-        pred.reshape(B * T, C, H, W), target.reshape(B * T, C, H, W), window_size, max_val=max_val
+    smap = ssim_map(
+        pred.reshape(B * T * C, H, W),
+        target.reshape(B * T * C, H, W),
+        window_size,
+        max_val,
+        compile=bool_option(compile, "compile", "ssim"),
     )
     # same clamps as kornia: they only bite where roundoff leaves [-1, 1]
     if form == "half":
@@ -98,7 +270,8 @@ def ssim_loss(
 
 
 class SSIMLoss(GridLoss):
-    """Module form of :func:`ssim_loss` (options ``window_size``, ``form``, ``max_val``)."""
+    """Module form of :func:`ssim_loss` (options ``window_size``, ``form``, ``max_val``,
+    ``compile``)."""
 
     name = "ssim"
     frame_level = True
@@ -110,8 +283,10 @@ class SSIMLoss(GridLoss):
         form: str = "half",
         max_val: float = 1.0,
         reduction: str = "mean",
+        compile: bool = False,
     ) -> None:
         super().__init__()
+        self.compile = bool_option(compile, "compile", self.name)
         self.window_size = check_window_size(window_size)
         self.form = choice_option(form, "form", self.name, SSIM_FORMS)
         self.max_val = real_option(max_val, "max_val", self.name, low=0.0, low_open=True)
@@ -121,7 +296,12 @@ class SSIMLoss(GridLoss):
         check_window_size(self.window_size, height=height, width=width)
 
     def options(self) -> dict[str, object]:
-        return {"window_size": self.window_size, "form": self.form, "max_val": self.max_val}
+        return {
+            "window_size": self.window_size,
+            "form": self.form,
+            "max_val": self.max_val,
+            "compile": self.compile,
+        }
 
     def forward(
         self, pred: torch.Tensor, target: torch.Tensor, weight: torch.Tensor | None = None
@@ -134,4 +314,5 @@ class SSIMLoss(GridLoss):
             max_val=self.max_val,
             weight=weight,
             reduction=self.reduction,
+            compile=self.compile,
         )
