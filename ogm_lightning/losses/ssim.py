@@ -109,7 +109,8 @@ def _forward_tail(m: torch.Tensor, c1: float, c2: float) -> torch.Tensor:
 
 
 def _backward_tail(m: torch.Tensor, grad: torch.Tensor, c1: float, c2: float) -> torch.Tensor:
-    """Cotangents of the five moments, ``(5, ...)``, given the cotangent ``grad`` of SSIM.
+    """Cotangents of the moments given the cotangent ``grad`` of SSIM: ``(4, ...)`` for ``mu1,
+    mu2, E[x^2] (= that of E[y^2]), E[xy]`` -- one map fewer to filter back.
 
     With ``A1 = 2 mu1 mu2 + C1``, ``A2 = 2 s12 + C2``, ``B1 = mu1^2 + mu2^2 + C1``, ``B2 = s11 +
     s22 + C2``, ``D = B1 B2 + eps``, ``S = A1 A2 / D``: ``dS/dmu1 = 2 mu2 (A2 - A1) / D + 2 mu1 S
@@ -128,16 +129,14 @@ def _backward_tail(m: torch.Tensor, grad: torch.Tensor, c1: float, c2: float) ->
     da = (a2 - a1) * g
     db = (b1 - b2) * sg
     d_sq = -b1 * sg
-    return torch.stack(
-        (2 * (mu2 * da + mu1 * db), 2 * (mu1 * da + mu2 * db), d_sq, d_sq, 2 * a1 * g)
-    )
+    return torch.stack((2 * (mu2 * da + mu1 * db), 2 * (mu1 * da + mu2 * db), d_sq, 2 * a1 * g))
 
 
 def _backward_inputs(
     dm: torch.Tensor, x: torch.Tensor, y: torch.Tensor
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Chain rule through the moments ``(x, y, x^2, y^2, xy)``."""
-    return dm[0] + 2 * x * dm[2] + y * dm[4], dm[1] + 2 * y * dm[3] + x * dm[4]
+    return dm[0] + 2 * x * dm[2] + y * dm[3], dm[1] + 2 * y * dm[2] + x * dm[3]
 
 
 _ELEMENTWISE = {
