@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 import torch
 
@@ -174,3 +176,59 @@ def test_scheduled_sampling_reverse_and_fixed_modes() -> None:
     assert not ScheduledSampling("none").mask(3, 6, 2, 0)[:, 1:].any()
     with pytest.raises(ConfigError, match="valid"):
         ScheduledSampling("bogus")
+
+
+# --- before/after equality with the code at ccfe31b (tests/fixtures/make_predrnnpp_fixture.py) ---
+
+_FIXTURE = Path(__file__).parent / "fixtures" / "predrnnpp_ccfe31b.pt"
+
+
+def _fixture_model(name: str, ref: dict, **extra: object) -> PredRNNpp:
+    kwargs = dict(ref["kwargs"])
+    if name == "norm_heads":
+        kwargs["heads"] = [HeadSpec(1, "sigmoid"), HeadSpec(2, "softmax")]
+    model = PredRNNpp(**kwargs, **extra)
+    model.load_state_dict(ref["state_dict"])  # old checkpoints load: strict, same key names
+    return model.eval()
+
+
+@pytest.mark.parametrize("name", ["plain", "norm_heads"])
+def test_outputs_match_the_previous_implementation(name):
+    ref = torch.load(_FIXTURE, weights_only=True)[name]
+    model = _fixture_model(name, ref)
+    with torch.no_grad():
+        pred = model(ref["frames"], 3)
+        pred_m, logit_m = model(ref["frames"], 3, sampling_mask=ref["mask"], return_logits=True)
+    torch.testing.assert_close(pred, ref["pred"], rtol=1e-6, atol=1e-7)
+    torch.testing.assert_close(pred_m, ref["pred_masked"], rtol=1e-6, atol=1e-7)
+    torch.testing.assert_close(logit_m, ref["logits_masked"], rtol=1e-6, atol=1e-7)
+
+
+def test_same_seed_gives_the_previous_weights():
+    ref = torch.load(_FIXTURE, weights_only=True)["plain"]
+    torch.manual_seed(1)
+    model = PredRNNpp(**ref["kwargs"])
+    assert list(model.state_dict()) == list(ref["state_dict"])
+    for k, v in model.state_dict().items():
+        torch.testing.assert_close(v, ref["state_dict"][k], rtol=0, atol=0)
+
+
+def test_compile_flag_is_checked():
+    with pytest.raises(ConfigError, match="compile must be true or false"):
+        PredRNNpp(1, 1, [4], 3, 2, compile="yes")  # type: ignore[arg-type]
+
+
+@pytest.mark.slow
+def test_compiled_model_matches_eager_and_keeps_state_dict_keys():
+    ref = torch.load(_FIXTURE, weights_only=True)["plain"]
+    eager = _fixture_model("plain", ref)
+    fused = _fixture_model("plain", ref, compile=True)
+    assert list(fused.state_dict()) == list(ref["state_dict"])
+    frames = ref["frames"].clone().requires_grad_()
+    out_e = eager(frames, 3, sampling_mask=ref["mask"])
+    out_f = fused(frames, 3, sampling_mask=ref["mask"])
+    torch.testing.assert_close(out_f, out_e, rtol=1e-5, atol=1e-6)
+    g_e = torch.autograd.grad(out_e.square().sum(), list(eager.parameters()))
+    g_f = torch.autograd.grad(out_f.square().sum(), list(fused.parameters()))
+    for a, b in zip(g_f, g_e):
+        torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-5)

@@ -33,6 +33,10 @@ class PredRNNpp(nn.Module):
         heads: output heads; default one 1×1 convolution with identity activation (the reference).
         feedback: indices of output channels fed back as the next input once the context is over
             (default: the first ``in_channels`` outputs, i.e. the predicted occupancy).
+        compile: compile each cell (and the GHU) with ``torch.compile`` (``nn.Module.compile``,
+            in place, so parameter names and checkpoints are unchanged): the elementwise gate
+            math and its backward fuse into a few kernels. The same maths; the first steps pay
+            the compilation (tens of seconds on a CPU).
     """
 
     def __init__(
@@ -45,6 +49,7 @@ class PredRNNpp(nn.Module):
         layer_norm: bool = False,
         heads: Sequence[HeadSpec] | None = None,
         feedback: Sequence[int] | None = None,
+        compile: bool = False,
     ) -> None:
         super().__init__()
         num_hidden = list(num_hidden)
@@ -80,6 +85,14 @@ class PredRNNpp(nn.Module):
         self.cells = nn.ModuleList(cells)
         self.ghu = GHU(num_hidden[0], filter_size, layer_norm) if len(num_hidden) > 1 else None
         self.heads = OutputHeads(num_hidden[-1], heads, patch_size)
+        if not isinstance(compile, bool):
+            raise ConfigError(f"compile must be true or false, got {compile!r}")
+        self.compiled = compile
+        if compile:
+            for cell in self.cells:
+                cell.compile(dynamic=False)
+            if self.ghu is not None:
+                self.ghu.compile(dynamic=False)
 
     def forward(
         self,
@@ -130,14 +143,20 @@ class PredRNNpp(nn.Module):
         z = frames.new_zeros(b, self.num_hidden[0], hs, ws)
         outputs, logits = [], []
         prev: Tensor | None = None
+        # (T - 2, B, 1, 1, 1) bool, built once per sequence on the frames' device
+        use_gt = (
+            None
+            if sampling_mask is None
+            else sampling_mask.to(device=frames.device, dtype=torch.bool).T.reshape(-1, b, 1, 1, 1)
+        )
         for t in range(t_total - 1):
             x = frames[:, t]
             if t > 0:
                 assert prev is not None
                 fed = prev.index_select(1, self.feedback_index)
-                if sampling_mask is not None:
-                    use_gt = sampling_mask[:, t - 1].view(b, 1, 1, 1).to(x.dtype)
-                    x = use_gt * x + (1 - use_gt) * fed
+                if use_gt is not None:
+                    # a select, bit-identical to the blend m * x + (1 - m) * fed of a 0/1 mask
+                    x = torch.where(use_gt[t - 1], x, fed.to(x.dtype))
                 elif t >= context:
                     x = fed
             x = fold_patches(x, p)
