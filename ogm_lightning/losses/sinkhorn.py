@@ -54,8 +54,7 @@ at once and computed in chunks so the memory stays ``O(frames * H * W)``. While 
 high enough for the Gibbs kernel to be representable (``max C / eps`` below ~330, i.e. ``eps``
 above ~1.5e-3: the early annealing steps, and every step for ``blur`` >~ 0.04), each 1-D soft-min
 is an exact, row-shifted GEMM against ``exp(-C / eps)`` (float64 on GPUs, so TF32 never applies);
-below that it is a banded log-sum-exp that skips provably negligible kernel blocks (float
-rounding-level, see :mod:`.sinkhorn_solver`). Runs on CPU and CUDA.
+below that it is a chunked log-sum-exp. Runs on CPU and CUDA.
 
 Files: this module (measures, options, the losses), :mod:`.sinkhorn_solver` (the grid solver),
 :mod:`.sinkhorn_geomloss` (the geomloss backend).

@@ -3,16 +3,15 @@ divergence, its conventions and the losses built on it).
 
 The soft-min :math:`-\varepsilon \log \sum_{r,c} \exp(h_{rc} - C((i,j),(r,c))/\varepsilon)`
 factorises into a 1-D log-sum-exp along each row against a ``(W, W)`` kernel, then one along each
-column against a ``(H, H)`` kernel. Three ways to evaluate a 1-D log-sum-exp, picked per call:
+column against a ``(H, H)`` kernel. Two ways to evaluate a 1-D log-sum-exp, picked per call:
 
 - **GEMM** while the Gibbs kernel ``exp(-C / eps)`` is representable (``max C / eps`` below ~330
   in float64, ~29 in float32): a row-shifted product against the kernel, ``O(M L)`` exponentials.
-- **Banded** log-sum-exp below that (small blurs): the ``(L, L)`` kernel is cut into
-  ``16 x 16`` blocks; from per-block maxima of ``h`` a block whose every term lies more than
-  ``-log(tiny)`` below a lower bound of its row's maximum is provably negligible -- its
-  contribution is under ``L * e * tiny`` relative, below float rounding -- and each output block
-  sums only over the contiguous hull of the column blocks that some row still needs.
-- **Dense** chunked log-sum-exp otherwise (and as the reference in the tests).
+- **Dense** chunked log-sum-exp below that (small blurs), ``O(M L^2)`` exponentials. A banded
+  variant (skipping kernel blocks provably below float resolution) was tried and left out: at
+  blur 0.01 on 128 cells ``exp(-C/eps)`` stays above float32's ``tiny`` out to ~17 cells, and
+  per-block bounds on the potentials (which vary like ``C/eps`` themselves) kept 5-7 of 8 column
+  blocks, i.e. no measurable gain.
 """
 
 from __future__ import annotations
