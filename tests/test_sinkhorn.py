@@ -359,3 +359,18 @@ def test_grid_matches_geomloss_larger(n):
             )
             < RTOL64
         )
+
+
+@pytest.mark.parametrize("name", ["sinkhorn", "sinkhorn_l1"])
+def test_sinkhorn_under_bf16_autocast_runs_in_float32(name):
+    g = torch.Generator().manual_seed(11)
+    p = torch.rand(1, 2, 1, 16, 16, generator=g)
+    t = torch.rand(1, 2, 1, 16, 16, generator=g)
+    loss = build_loss(name, blur=0.05)
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        pb = p.to(torch.bfloat16)  # what a network under autocast emits
+        out = loss(pb, t)
+    assert out.dtype == torch.float32
+    # the solver itself sees float32: only the rounding of the prediction to bf16 differs
+    torch.testing.assert_close(out, loss(pb.float(), t), rtol=1e-6, atol=1e-8)
+    torch.testing.assert_close(out, loss(p, t), rtol=2e-2, atol=1e-4)
