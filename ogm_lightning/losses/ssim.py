@@ -25,8 +25,6 @@ The map is averaged over the cells of each frame, giving per-frame values ``(B, 
 
 from __future__ import annotations
 
-import functools
-
 import torch
 
 from ogm_lightning.errors import ConfigError
@@ -53,8 +51,17 @@ SIGMA = 1.5
 _EPS = 1e-12  # kornia's eps in the denominator
 
 
-@functools.lru_cache(maxsize=32)
+_MATRICES: dict[tuple[int, int, torch.dtype], torch.Tensor] = {}
+
+
 def _filter_matrix_cached(n: int, window_size: int, dtype: torch.dtype) -> torch.Tensor:
+    key = (n, window_size, dtype)
+    if key not in _MATRICES:
+        _MATRICES[key] = _build_filter_matrix(n, window_size).to(dtype)
+    return _MATRICES[key]
+
+
+def _build_filter_matrix(n: int, window_size: int) -> torch.Tensor:
     r = window_size // 2
     x = torch.arange(window_size, dtype=torch.float64) - r
     g = torch.exp(-(x**2) / (2 * SIGMA**2))
@@ -66,7 +73,7 @@ def _filter_matrix_cached(n: int, window_size: int, dtype: torch.dtype) -> torch
     src = torch.where(src > n - 1, 2 * (n - 1) - src, src)
     a = torch.zeros(n, n, dtype=torch.float64)
     a.index_put_((rows.reshape(-1), src.reshape(-1)), g.repeat(n), accumulate=True)
-    return a.to(dtype)
+    return a
 
 
 def filter_matrix(
@@ -85,7 +92,7 @@ def filter_matrix(
         raise ConfigError(
             f"loss 'ssim': window_size {window_size} needs a grid side > {window_size // 2}, got {n}"
         )
-    return _filter_matrix_cached(n, window_size, dtype).to(device)
+    return _filter_matrix_cached(n, window_size, dtype).to(device, copy=True)
 
 
 def _filter(x: torch.Tensor, a_h: torch.Tensor, a_w_t: torch.Tensor) -> torch.Tensor:
@@ -193,8 +200,9 @@ def ssim_map(
     dtype = torch.promote_types(torch.promote_types(img1.dtype, img2.dtype), torch.float32)
     with torch.autocast(device_type=img1.device.type, enabled=False):
         x, y = img1.to(dtype).contiguous(), img2.to(dtype).contiguous()
-        a_h = filter_matrix(H, window_size, dtype=dtype, device=x.device)
-        a_w = filter_matrix(W, window_size, dtype=dtype, device=x.device)
+        check_window_size(window_size, height=H, width=W)
+        a_h = _filter_matrix_cached(H, window_size, dtype).to(x.device)  # shared, read-only
+        a_w = _filter_matrix_cached(W, window_size, dtype).to(x.device)
         c1, c2 = (0.01 * max_val) ** 2, (0.03 * max_val) ** 2
         return _SSIMMap.apply(x, y, a_h, a_w, c1, c2, compile)
 
