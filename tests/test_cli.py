@@ -295,14 +295,11 @@ def test_default_fit_prints_no_avoidable_warning(tiny_dataset: Path, tmp_path: P
     assert proc.returncode == 0, out[-4000:]
     assert (tmp_path / "run" / "wandb").is_dir()  # W&B did run (offline)
     own = [str(REPO / "ogm_lightning"), str(REPO / "callbacks")]
-    # KNOWN until the core helper's fix is merged (issue 9): the default callbacks list carries
-    # SemanticMaps, which warns for occupancy-only heads. Drop this exclusion on merge.
-    known = "SemanticMaps: the heads predict no semantic channel"
     bad = [
         line
         for line in out.splitlines()
         if ("wandb: WARNING" in line)
-        or (any(line.startswith(p) for p in own) and "Warning" in line and known not in line)
+        or (any(line.startswith(p) for p in own) and "Warning" in line)
         or any(s in line for s in ("log_every_n_steps", "does not have many workers"))
     ]
     assert not bad, "\n".join(bad)
