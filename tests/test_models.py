@@ -232,3 +232,33 @@ def test_compiled_model_matches_eager_and_keeps_state_dict_keys():
     g_f = torch.autograd.grad(out_f.square().sum(), list(fused.parameters()))
     for a, b in zip(g_f, g_e):
         torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-5)
+
+
+def test_benchmark_plain_port_computes_the_same_model():
+    # the benchmark's reference (benchmarks/plain_predrnnpp.py) must time the same maths
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    from plain_predrnnpp import PlainPredRNNpp
+
+    torch.manual_seed(0)
+    ours = PredRNNpp(1, 1, [6, 4], 3, 2)
+    plain = PlainPredRNNpp([6, 4], 3, 2)
+
+    def split(dst: torch.nn.ModuleList, src: torch.nn.Conv2d) -> None:
+        for conv, w, b in zip(dst, src.weight.chunk(len(dst)), src.bias.chunk(len(dst))):
+            conv.weight.data.copy_(w)
+            conv.bias.data.copy_(b)
+
+    for a, b in zip(plain.cells, ours.cells):
+        split(a.x, b.conv_x), split(a.h, b.conv_h), split(a.c, b.conv_c)
+        split(a.m, b.conv_m), split(a.c2m, b.conv_c2m)
+        a.om.load_state_dict(b.conv_om.state_dict())
+        a.cell.load_state_dict(b.conv_cell.state_dict())
+    split(torch.nn.ModuleList([plain.ghu.px, plain.ghu.ux]), ours.ghu.conv_x)
+    split(torch.nn.ModuleList([plain.ghu.pz, plain.ghu.uz]), ours.ghu.conv_z)
+    plain.head.load_state_dict(ours.heads.heads[0].net[0].state_dict())
+    frames = torch.rand(2, 6, 1, 8, 8)
+    with torch.no_grad():
+        # mask_prob 0: ground truth inside the context, predictions after it, as ours by default
+        torch.testing.assert_close(plain(frames, 3, 0.0), ours(frames, 3), rtol=1e-5, atol=1e-6)
