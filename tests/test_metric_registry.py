@@ -19,6 +19,8 @@ from ogm_lightning.metrics import (
 from ogm_lightning.metrics._stats import StatKernel
 from ogm_lightning.report import MetricTable, format_stat
 
+EXTRA = ("object_recall", "object_precision", "blur", "entropy", "soft_iou", "ece")
+
 
 class _AbsErrorStats(StatKernel):
     """``[sum |p - t|, cells]`` per grid."""
@@ -54,7 +56,15 @@ def mae_registered():
 
 def test_the_study_entries() -> None:
     assert metric_names("study") == ("mse", "is", "ap", "accuracy")
-    assert HIGHER_IS_BETTER == {"mse": False, "is": False, "ap": True, "accuracy": True}
+    assert {m: HIGHER_IS_BETTER[m] for m in metric_names("study")} == {
+        "mse": False,
+        "is": False,
+        "ap": True,
+        "accuracy": True,
+    }
+    assert metric_names("extra") == EXTRA
+    assert [HIGHER_IS_BETTER[m] for m in EXTRA] == [True, True, False, False, True, False]
+    assert all(metric_info(m).channels == ("occupancy",) for m in EXTRA)
     assert metric_info("mse").label == "MSE (×10⁻²) ↓" and metric_info("mse").scale == 100.0
     assert metric_info("ap").label == "AP ↑"
     with pytest.raises(ConfigError, match="unknown metric 'nope'"):
@@ -66,7 +76,7 @@ def test_the_study_entries() -> None:
 
 
 def test_one_entry_reaches_the_collection_and_the_report(mae_registered) -> None:
-    assert metric_names("extra") == ("mae",) and HIGHER_IS_BETTER["mae"] is False
+    assert metric_names("extra") == (*EXTRA, "mae") and HIGHER_IS_BETTER["mae"] is False
     assert "mae" not in metric_names("study")
     g = torch.Generator().manual_seed(0)
     preds, target = torch.rand(3, 4, 1, 6, 5, generator=g), torch.rand(3, 4, 1, 6, 5, generator=g)

@@ -25,6 +25,17 @@ class StatKernel:
     #: False for a metric whose value is not a function of summed statistics (exact AP): the
     #: collection then keeps the grids and calls :meth:`slot_values` instead
     additive: bool = True
+    #: True when ``grid_stats`` also needs the semantic ground truth (``semantics=``, the
+    #: ``(..., K, H, W)`` class channels): the collection then passes it
+    semantic: bool = False
+    #: labels of the sub-values :meth:`reduce_groups` gives after the overall value (e.g. per
+    #: class and per size bucket); empty for a single value
+    group_labels: tuple[str, ...] = ()
+
+    @property
+    def n_groups(self) -> int:
+        """``1 + len(group_labels)``: the overall value, then one per group."""
+        return 1 + len(self.group_labels)
 
     def grid_stats(self, preds: Tensor, target: Tensor) -> Tensor:
         """``(..., H, W)`` x2 -> ``(..., size)`` float64 (inputs already checked)."""
@@ -33,6 +44,10 @@ class StatKernel:
     def reduce(self, stats: Tensor) -> Tensor:
         """``(..., size)`` summed statistics -> ``(...)`` float64 value (NaN = undefined)."""
         raise NotImplementedError
+
+    def reduce_groups(self, stats: Tensor) -> Tensor:
+        """``(..., size)`` -> ``(..., n_groups)``: the overall value, then each group's."""
+        return self.reduce(stats)[..., None]
 
 
 def _ratio(stats: Tensor) -> Tensor:

@@ -8,7 +8,8 @@ horizons and steps (image similarity is by far the costliest metric).
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
+from dataclasses import fields
 from typing import Any
 
 import torch
@@ -25,7 +26,9 @@ from ogm_lightning.metrics._checks import (
     check_thresholds,
 )
 from ogm_lightning.metrics._stats import StatKernel
+from ogm_lightning.metrics.calibration import CalibrationError
 from ogm_lightning.metrics.grid_metrics import mean_std
+from ogm_lightning.metrics.objects import ObjectRecall
 from ogm_lightning.metrics.registry import (
     HIGHER_IS_BETTER,
     METRIC_NAMES,
@@ -34,6 +37,7 @@ from ogm_lightning.metrics.registry import (
     KernelOptions,
     metric_names,
 )
+from ogm_lightning.metrics.soft_iou import SoftIoU
 
 __all__ = [
     "HIGHER_IS_BETTER",
@@ -48,32 +52,46 @@ Result = dict[str, dict[Any, dict[str, Tensor]]]
 
 
 class OGMMetricCollection(Metric):
-    """MSE, IS, AP and Accuracy for every channel, for horizons and per future time step.
+    """Every registered metric for every channel, for horizons and per future time step.
 
-    ``update(preds, target)`` takes **future frames only**, ``(B, T, C, H, W)`` in [0, 1], the
-    channels in the order of ``channels``; ``B`` indexes sequences. For a horizon ``h`` a
-    sequence's value is the metric over its first ``h`` frames (MSE / Accuracy over their cells,
-    IS averaged over the ``h`` grid pairs, AP from the pooled curve of its ``h`` grids); for step
-    ``t`` it is the metric of frame ``t`` alone. Frames beyond ``max(horizons, steps)`` are not
-    used; fewer frames than that is an error (:class:`~ogm_lightning.errors.ShapeError`), never
-    a silent skip.
+    ``update(preds, target, semantics=None)`` takes **future frames only**, ``(B, T, C, H, W)``
+    in [0, 1], the channels in the order of ``channels``; ``B`` indexes sequences. For a horizon
+    ``h`` a sequence's value is the metric over its first ``h`` frames (MSE / Accuracy over their
+    cells, IS averaged over the ``h`` grid pairs, AP from the pooled curve of its ``h`` grids,
+    object recall over the objects of its ``h`` grids); for step ``t`` it is the metric of frame
+    ``t`` alone. Frames beyond ``max(horizons, steps)`` are not used; fewer frames than that is
+    an error (:class:`~ogm_lightning.errors.ShapeError`), never a silent skip. A metric whose
+    registry entry names ``channels`` (the extra diagnostics: occupancy only) is computed for
+    those channels only. ``semantics`` ``(B, T, K, H, W)`` is the ground truth of the
+    ``object_classes`` (default vehicle, pedestrian, cyclist) that object recall takes its
+    objects from (:attr:`needs_semantics`); with ``kernel_options={"object_classes":
+    ("occupied",)}`` the objects are the occupied components of the occupancy target instead.
 
     ``compute()`` returns a dict::
 
         {
           "horizons": {(h, channel, metric): {"mean", "std", "value", "n"}},  # float64 scalars
           "steps":    {(channel, metric):    {"mean", "std", "value", "n"}},  # float64 (steps,)
+          "groups":      {(h, channel, metric): {group: {...}}},  # per class / size bucket
+          "group_steps": {(channel, metric):    {group: {...}}},  # the same per step
+          "reliability": {(h, channel, metric): {"confidence", "frequency", "count", "edges"}},
         }
 
-    with ``metric`` a name of :data:`~ogm_lightning.metrics.registry.METRICS`, ``mean``/``std`` over sequences (``ddof`` as
-    given), ``value`` pooled over all grids, ``n`` the number of sequences behind mean / std.
-    ``"steps"`` is empty when ``steps == 0``. :func:`flatten_result` turns it into loggable
-    scalars; :mod:`ogm_lightning.report` into the study's table.
+    with ``metric`` a name of :data:`~ogm_lightning.metrics.registry.METRICS`, ``mean``/``std``
+    over sequences (``ddof`` as given; a sequence where the metric is undefined, e.g. object
+    recall without any object, is left out), ``value`` pooled over all grids, ``n`` the number
+    of sequences behind mean / std. ``"groups"`` holds the sub-values of kernels with groups
+    (object recall per class and per size bucket), ``"reliability"`` the pooled
+    reliability-diagram data of the calibration error. ``"steps"`` is empty when
+    ``steps == 0``. :func:`flatten_result` turns it into loggable scalars;
+    :mod:`ogm_lightning.report` into the tables.
 
     ``metrics`` are registry names (default ``None``: the study table's ``mse, is, ap,
     accuracy``); the result follows the registry's order. AP uses the binned curve with
     ``ap_thresholds`` bins (an int >= 2); ``None`` gives the exact AP, which keeps every
     predicted and target grid until ``compute`` (memory grows with the data: small test sets).
+    ``kernel_options``: further fields of :class:`~ogm_lightning.metrics.registry.KernelOptions`
+    (object classes, tolerance, min_fraction, size edges, backend, ECE bins, soft-IoU target).
     """
 
     is_differentiable = False
@@ -93,6 +111,7 @@ class OGMMetricCollection(Metric):
         no_positive: F.NoPositive = "skip",
         ddof: int = 1,
         validate_args: bool = True,
+        kernel_options: Mapping[str, Any] | None = None,
         **kwargs: Any,
     ) -> None:
         super().__init__(**kwargs)
@@ -146,28 +165,52 @@ class OGMMetricCollection(Metric):
         self.ddof = check_ddof(name, ddof)
         self.validate_args = bool(validate_args)
 
-        options = KernelOptions(self.thresholds, ap_thresholds, empty_source, no_positive)
-        # kernels[m][c]: AP's positive threshold depends on the channel (occupancy vs binary).
-        self._kernels: dict[str, list[StatKernel]] = {
-            m: [METRICS[m].kernel(options, ch) for ch in self.channels] for m in self.metric_names
+        options = KernelOptions(
+            self.thresholds,
+            ap_thresholds,
+            empty_source,
+            no_positive,
+            **_check_kernel_options(name, kernel_options, self.thresholds),
+        )
+        self.object_classes = tuple(options.object_classes)
+        # per metric: the channels it applies to (registry), and one kernel for each of them
+        # (AP's positive threshold depends on the channel: occupancy vs binary).
+        self._channel_idx: dict[str, list[int]] = {
+            m: [ci for ci, ch in enumerate(self.channels) if METRICS[m].applies_to(ch)]
+            for m in self.metric_names
         }
+        self.metric_names = tuple(m for m in self.metric_names if self._channel_idx[m])
+        if not self.metric_names:
+            raise ConfigError(
+                f"{name}: none of the metrics {list(metrics)} applies to the channels "
+                f"{list(self.channels)}"
+            )
+        self._kernels: dict[str, list[StatKernel]] = {
+            m: [METRICS[m].kernel(options, self.channels[ci]) for ci in self._channel_idx[m]]
+            for m in self.metric_names
+        }
+        self.needs_semantics = any(k.semantic for m in self.metric_names for k in self._kernels[m])
         self._slots = [slice(0, h) for h in self.horizons] + [
             slice(t, t + 1) for t in range(self.steps)
         ]
 
-        n_c, n_s = len(self.channels), len(self._slots)
+        n_s = len(self._slots)
         f64 = torch.float64
         for m in self.metric_names:
             kernel = self._kernels[m][0]
+            n_c = len(self._channel_idx[m])
             if kernel.additive:
                 self.add_state(
                     f"{m}_total",
                     torch.zeros(n_c, n_s, kernel.size, dtype=f64),
                     dist_reduce_fx="sum",
                 )
+            # last dimension: the overall value, then the kernel's groups (per class, ...)
             for part in ("sum", "sumsq", "count"):
                 self.add_state(
-                    f"{m}_seq_{part}", torch.zeros(n_c, n_s, dtype=f64), dist_reduce_fx="sum"
+                    f"{m}_seq_{part}",
+                    torch.zeros(n_c, n_s, kernel.n_groups, dtype=f64),
+                    dist_reduce_fx="sum",
                 )
         self.keeps_grids = any(not self._kernels[m][0].additive for m in self.metric_names)
         if self.keeps_grids:
@@ -180,8 +223,13 @@ class OGMMetricCollection(Metric):
         """Least number of future frames ``update`` accepts: ``max(horizons + (steps,))``."""
         return max((*self.horizons, self.steps))
 
-    def update(self, preds: Tensor, target: Tensor) -> None:
-        """Add a batch of future frames ``(B, T, C, H, W)`` (values in [0, 1])."""
+    def update(self, preds: Tensor, target: Tensor, semantics: Tensor | None = None) -> None:
+        """Add a batch of future frames ``(B, T, C, H, W)`` (values in [0, 1]).
+
+        ``semantics``: ``(B, T, K, H, W)`` ground-truth class channels in the order of
+        ``object_classes`` (needed when :attr:`needs_semantics`, ignored otherwise); they only
+        reach the metrics (object recall), never a model.
+        """
         name = type(self).__name__
         preds, target = check_pair(
             name, preds, target, min_ndim=5, validate_values=self.validate_args
@@ -190,7 +238,7 @@ class OGMMetricCollection(Metric):
             raise ShapeError(
                 f"{name}: preds must be (B, T, C, H, W) future frames; got {tuple(preds.shape)}"
             )
-        _, t, c, _, _ = preds.shape
+        b, t, c, h, w = preds.shape
         if c != len(self.channels):
             raise ShapeError(
                 f"{name}: preds have {c} channels (shape {tuple(preds.shape)}) but the collection "
@@ -203,41 +251,70 @@ class OGMMetricCollection(Metric):
                 f"(shape {tuple(preds.shape)}); predict at least {need} frames or build the "
                 f"collection with horizons / steps <= {t}"
             )
-        for ci in range(c):
-            p, y = preds[:, :need, ci], target[:, :need, ci]
-            for m in self.metric_names:
-                kernel = self._kernels[m][ci]
+        sem = None
+        if self.needs_semantics:
+            k = len(self.object_classes)
+            shape = None if semantics is None else tuple(semantics.shape)
+            if shape is None or len(shape) != 5 or shape[0] != b or shape[2:] != (k, h, w):
+                raise ShapeError(
+                    f"{name}: object recall needs the semantic ground truth of the classes "
+                    f"{list(self.object_classes)}: semantics of shape (B, T, {k}, H, W) = "
+                    f"({b}, {t}, {k}, {h}, {w}); got {shape} (serve them as evaluation-only "
+                    "channels, or build the collection with "
+                    "kernel_options={'object_classes': ('occupied',)})"
+                )
+            if shape[1] < need:
+                raise ShapeError(
+                    f"{name}: semantics hold {shape[1]} frames (shape {shape}), {need} are needed"
+                )
+            sem = semantics[:, :need].float()
+        for m in self.metric_names:
+            for j, ci in enumerate(self._channel_idx[m]):
+                p, y = preds[:, :need, ci], target[:, :need, ci]
+                kernel = self._kernels[m][j]
                 if kernel.additive:
-                    stats = kernel.grid_stats(p, y)  # (B, need, K)
+                    if kernel.semantic:
+                        stats = kernel.grid_stats(p, y, semantics=sem)  # type: ignore[call-arg]
+                    else:
+                        stats = kernel.grid_stats(p, y)  # (B, need, K)
                     parts = [stats[:, sl].sum(dim=1) for sl in self._slots]
                     per_seq = torch.stack(parts, dim=1)  # (B, slots, K)
-                    getattr(self, f"{m}_total")[ci] += per_seq.sum(dim=0)
-                    values = kernel.reduce(per_seq)  # (B, slots)
+                    getattr(self, f"{m}_total")[j] += per_seq.sum(dim=0)
+                    values = kernel.reduce_groups(per_seq)  # (B, slots, G)
                 else:
-                    values = kernel.slot_values(p, y, self._slots)  # (B, slots)
+                    values = kernel.slot_values(p, y, self._slots)[..., None]  # (B, slots, 1)
                 ok = torch.isfinite(values)
                 v = torch.where(ok, values, torch.zeros_like(values))
-                getattr(self, f"{m}_seq_sum")[ci] += v.sum(dim=0)
-                getattr(self, f"{m}_seq_sumsq")[ci] += (v * v).sum(dim=0)
-                getattr(self, f"{m}_seq_count")[ci] += ok.sum(dim=0)
+                getattr(self, f"{m}_seq_sum")[j] += v.sum(dim=0)
+                getattr(self, f"{m}_seq_sumsq")[j] += (v * v).sum(dim=0)
+                getattr(self, f"{m}_seq_count")[j] += ok.sum(dim=0)
         if self.keeps_grids:
             self.kept_preds.append(preds[:, :need])
             self.kept_target.append(target[:, :need])
 
-    def _pooled(self, m: str, ci: int) -> Tensor:
-        """``(slots,)`` value of metric ``m`` for channel ``ci`` over every grid seen."""
-        kernel = self._kernels[m][ci]
+    def _pooled(self, m: str, j: int) -> Tensor:
+        """``(slots, G)`` value of metric ``m`` for its ``j``-th channel over every grid seen."""
+        kernel = self._kernels[m][j]
         if kernel.additive:
-            return kernel.reduce(getattr(self, f"{m}_total")[ci])
+            return kernel.reduce_groups(getattr(self, f"{m}_total")[j])
+        ci = self._channel_idx[m][j]
         preds, target = self.kept_preds, self.kept_target
         # after a DDP sync the list states are already one concatenated tensor
         preds = torch.cat(preds) if isinstance(preds, list) else preds
         target = torch.cat(target) if isinstance(target, list) else target
-        return kernel.slot_values(preds[:, :, ci], target[:, :, ci], self._slots, pooled=True)
+        values = kernel.slot_values(preds[:, :, ci], target[:, :, ci], self._slots, pooled=True)
+        return values[..., None]
 
     def compute(self) -> Result:
-        """Nested result (see class doc): ``{"horizons": {...}, "steps": {...}}``."""
-        out: Result = {"horizons": {}, "steps": {}}
+        """Nested result (see class doc): ``{"horizons", "steps", "groups", "group_steps",
+        "reliability"}``."""
+        out: Result = {
+            "horizons": {},
+            "steps": {},
+            "groups": {},
+            "group_steps": {},
+            "reliability": {},
+        }
         n_h = len(self.horizons)
         for m in self.metric_names:
             mean, std = mean_std(
@@ -247,23 +324,69 @@ class OGMMetricCollection(Metric):
                 self.ddof,
             )
             count = getattr(self, f"{m}_seq_count")
-            for ci, ch in enumerate(self.channels):
-                value = self._pooled(m, ci)  # (slots,)
+            for j, ci in enumerate(self._channel_idx[m]):
+                ch = self.channels[ci]
+                kernel = self._kernels[m][j]
+                value = self._pooled(m, j)  # (slots, G)
+
+                parts = (mean[j], std[j], value, count[j])
                 for hi, h in enumerate(self.horizons):
-                    out["horizons"][(h, ch, m)] = {
-                        "mean": mean[ci, hi],
-                        "std": std[ci, hi],
-                        "value": value[hi],
-                        "n": count[ci, hi],
-                    }
+                    out["horizons"][(h, ch, m)] = _entry(*parts, hi, 0)
+                    if kernel.group_labels:
+                        out["groups"][(h, ch, m)] = {
+                            lab: _entry(*parts, hi, 1 + g)
+                            for g, lab in enumerate(kernel.group_labels)
+                        }
+                    reliability = getattr(kernel, "reliability", None)
+                    if reliability is not None and kernel.additive:
+                        out["reliability"][(h, ch, m)] = reliability(
+                            getattr(self, f"{m}_total")[j, hi]
+                        )
                 if self.steps:
-                    out["steps"][(ch, m)] = {
-                        "mean": mean[ci, n_h:],
-                        "std": std[ci, n_h:],
-                        "value": value[n_h:],
-                        "n": count[ci, n_h:],
-                    }
+                    steps = slice(n_h, None)
+                    out["steps"][(ch, m)] = _entry(*parts, steps, 0)
+                    if kernel.group_labels:
+                        out["group_steps"][(ch, m)] = {
+                            lab: _entry(*parts, steps, 1 + g)
+                            for g, lab in enumerate(kernel.group_labels)
+                        }
         return out
+
+
+def _entry(
+    mean: Tensor, std: Tensor, value: Tensor, count: Tensor, sl: slice | int, g: int
+) -> dict[str, Tensor]:
+    """One result entry from ``(slots, G)`` tensors: slot(s) ``sl``, group ``g``."""
+    return {"mean": mean[sl, g], "std": std[sl, g], "value": value[sl, g], "n": count[sl, g]}
+
+
+def _check_kernel_options(
+    name: str, options: Mapping[str, Any] | None, thresholds: tuple[float, float]
+) -> dict[str, Any]:
+    """Validate ``kernel_options`` (fields of :class:`KernelOptions` beyond the collection's own
+    arguments) through the metric classes that own them, so the errors are theirs."""
+    opts = dict(options or {})
+    own = {"thresholds", "ap_thresholds", "empty_source", "no_positive"}
+    valid = [f.name for f in fields(KernelOptions) if f.name not in own]
+    bad = [k for k in opts if k not in valid]
+    if bad:
+        raise ConfigError(f"{name}: unknown kernel_options {bad}; valid: {valid}")
+    d = KernelOptions(thresholds, None, "zero", "skip", **opts)
+    classes = (d.object_classes,) if isinstance(d.object_classes, str) else d.object_classes
+    recall = ObjectRecall(
+        tuple(classes),
+        tolerance=d.object_tolerance,
+        min_fraction=d.object_min_fraction,
+        size_edges=d.object_size_edges,
+        thresholds=thresholds,
+        backend=d.object_backend,
+    )
+    CalibrationError(d.ece_bins, thresholds=thresholds)
+    SoftIoU(d.soft_iou_target, thresholds=thresholds)
+    opts["object_classes"] = recall.classes
+    opts["object_size_edges"] = recall.kernel.size_edges
+    opts["object_min_fraction"] = recall.kernel.min_fraction
+    return opts
 
 
 def build_metric_collection(
@@ -278,6 +401,7 @@ def build_metric_collection(
     no_positive: F.NoPositive = "skip",
     ddof: int = 1,
     validate_args: bool = True,
+    kernel_options: Mapping[str, Any] | None = None,
     **kwargs: Any,
 ) -> OGMMetricCollection:
     """Metrics for every predicted channel x horizon, plus per-step curves.
@@ -308,6 +432,7 @@ def build_metric_collection(
         no_positive=no_positive,
         ddof=ddof,
         validate_args=validate_args,
+        kernel_options=kernel_options,
         **kwargs,
     )
 

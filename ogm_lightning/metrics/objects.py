@@ -113,7 +113,7 @@ class ObjectRecallStats(StatKernel):
         self.backend = backend
         self.n_buckets = len(self.size_edges) + 1
         self.size = 2 * len(self.classes) * self.n_buckets
-        self.n_groups = 1 + len(self.classes) + self.n_buckets
+        self.group_labels = (*self.classes, *size_bucket_labels(self.size_edges))
 
     def grid_stats(self, preds: Tensor, target: Tensor, semantics: Tensor | None = None) -> Tensor:
         lead, (h, w) = preds.shape[:-2], preds.shape[-2:]

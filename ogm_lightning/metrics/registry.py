@@ -25,7 +25,30 @@ from ogm_lightning.metrics._stats import (
     MSEStats,
     StatKernel,
 )
+from ogm_lightning.metrics.blur import (
+    BlurShare,
+    BlurShareStats,
+    CertainEntropy,
+    CertainEntropyStats,
+)
+from ogm_lightning.metrics.calibration import (
+    DEFAULT_N_BINS,
+    CalibrationError,
+    CalibrationStats,
+)
+from ogm_lightning.metrics.functional_objects import Backend
 from ogm_lightning.metrics.grid_metrics import MSE, Accuracy, AveragePrecision, ImageSimilarity
+from ogm_lightning.metrics.objects import (
+    DEFAULT_MIN_FRACTION,
+    DEFAULT_SIZE_EDGES,
+    DEFAULT_TOLERANCE,
+    DYNAMIC_CLASSES,
+    ObjectPrecision,
+    ObjectPrecisionStats,
+    ObjectRecall,
+    ObjectRecallStats,
+)
+from ogm_lightning.metrics.soft_iou import SoftIoU, SoftIoUStats, TargetMode
 
 __all__ = [
     "HIGHER_IS_BETTER",
@@ -56,12 +79,25 @@ class KernelOptions:
         ap_thresholds: AP bins (``None``: exact AP, every score stored).
         empty_source: IS for a grid without occupied cells (see :func:`~.functional.image_similarity`).
         no_positive: AP of a set without positive cells: ``"skip"`` (NaN) or ``"zero"``.
+        object_classes: classes whose ground-truth components are the objects of object recall:
+            the dynamic classes (their channels come as ``semantics`` to the collection's
+            ``update``), or ``("occupied",)`` for a data set without semantics.
+        object_tolerance, object_min_fraction, object_size_edges, object_backend: see
+            :class:`~ogm_lightning.metrics.objects.ObjectRecall`.
+        ece_bins: bins of the calibration error. soft_iou_target: ``"soft"`` or ``"occupied"``.
     """
 
     thresholds: tuple[float, float]
     ap_thresholds: int | None
     empty_source: F.EmptySource
     no_positive: F.NoPositive
+    object_classes: tuple[str, ...] = DYNAMIC_CLASSES
+    object_tolerance: int = DEFAULT_TOLERANCE
+    object_min_fraction: float = DEFAULT_MIN_FRACTION
+    object_size_edges: tuple[int, ...] = DEFAULT_SIZE_EDGES
+    object_backend: Backend = "auto"
+    ece_bins: int = DEFAULT_N_BINS
+    soft_iou_target: TargetMode = "soft"
 
 
 KernelFactory = Callable[[KernelOptions, str], StatKernel]
@@ -82,6 +118,10 @@ class MetricInfo:
         digits: decimals shown.
         long_name: name for plot axes (``"Image Similarity"``).
         table: the default table it belongs to, one of :data:`METRIC_TABLES`.
+        channels: the predicted channels it applies to (``None``: every channel); the
+            collection skips it for the others.
+        show_n: the tables show how many sequences entered its mean (a metric that is
+            undefined for some sequences, e.g. object recall of a sequence without objects).
     """
 
     name: str
@@ -93,6 +133,12 @@ class MetricInfo:
     digits: int = 3
     long_name: str = ""
     table: str = "study"
+    channels: tuple[str, ...] | None = None
+    show_n: bool = False
+
+    def applies_to(self, channel: str) -> bool:
+        """Whether the collection computes this metric for ``channel``."""
+        return self.channels is None or channel in self.channels
 
     @property
     def label(self) -> str:
@@ -150,6 +196,96 @@ for _info in (
         True,
         "Accuracy",
         long_name="Accuracy",
+    ),
+):
+    register_metric(_info)
+
+_OCC = (OCCUPANCY,)
+
+# The blur / object-disappearance diagnostics of the occupancy channel: a second table.
+for _info in (
+    MetricInfo(
+        "object_recall",
+        ObjectRecall,
+        lambda o, c: ObjectRecallStats(
+            o.object_classes,
+            tolerance=o.object_tolerance,
+            min_fraction=o.object_min_fraction,
+            size_edges=o.object_size_edges,
+            thresholds=o.thresholds,
+            backend=o.object_backend,
+        ),
+        True,
+        "Obj. recall (%)",
+        100.0,
+        1,
+        "Object recall",
+        table="extra",
+        channels=_OCC,
+        show_n=True,
+    ),
+    MetricInfo(
+        "object_precision",
+        ObjectPrecision,
+        lambda o, c: ObjectPrecisionStats(
+            tolerance=o.object_tolerance, thresholds=o.thresholds, backend=o.object_backend
+        ),
+        True,
+        "Obj. precision (%)",
+        100.0,
+        1,
+        "Object precision",
+        table="extra",
+        channels=_OCC,
+        show_n=True,
+    ),
+    MetricInfo(
+        "blur",
+        BlurShare,
+        lambda o, c: BlurShareStats(o.thresholds),
+        False,
+        "Blur (%)",
+        100.0,
+        1,
+        "Blur share",
+        table="extra",
+        channels=_OCC,
+    ),
+    MetricInfo(
+        "entropy",
+        CertainEntropy,
+        lambda o, c: CertainEntropyStats(o.thresholds),
+        False,
+        "Entropy (bits)",
+        1.0,
+        3,
+        "Entropy on certain cells",
+        table="extra",
+        channels=_OCC,
+    ),
+    MetricInfo(
+        "soft_iou",
+        SoftIoU,
+        lambda o, c: SoftIoUStats(o.soft_iou_target, o.thresholds),
+        True,
+        "Soft-IoU (%)",
+        100.0,
+        1,
+        "Soft-IoU",
+        table="extra",
+        channels=_OCC,
+    ),
+    MetricInfo(
+        "ece",
+        CalibrationError,
+        lambda o, c: CalibrationStats(o.ece_bins, o.thresholds),
+        False,
+        "ECE (%)",
+        100.0,
+        2,
+        "Calibration error",
+        table="extra",
+        channels=_OCC,
     ),
 ):
     register_metric(_info)
