@@ -21,7 +21,9 @@ from ogm_lightning.heads import (
     head_slices,
 )
 from ogm_lightning.losses import BCELoss, HeadBalance, head_balance
-from ogm_lightning.metrics import MSE, build_metric_collection
+from ogm_lightning.metrics import MSE, build_metric_collection, metric_names
+from ogm_lightning.metrics.objects import DYNAMIC_CLASSES, OCCUPIED_CLASS
+from ogm_lightning.metrics.registry import check_metric_names
 from ogm_lightning.models import BackboneConfig, ScheduledSampling, build_network
 
 LOSS_FRAMES = ("all", "future")
@@ -51,6 +53,12 @@ class OGMTask(L.LightningModule):
         test_baseline: also evaluate the Persistence baseline on the test batches and put it in the
             table next to the model.
         ap_thresholds: bins of the Average Precision metric (``None``: exact).
+        metrics: registered metric names the test computes (default ``None``: all of them). The
+            study's ``mse, is, ap, accuracy`` form the first table; the extra diagnostics
+            (object recall / precision, blur, entropy, soft-IoU, ECE: occupancy only) a second
+            one, printed after it. Object recall takes its objects from the semantic ground
+            truth (the heads' semantic channels or the data module's evaluation-only channels)
+            and from the occupied category when the data set has no semantics.
     """
 
     def __init__(
@@ -68,6 +76,7 @@ class OGMTask(L.LightningModule):
         test_horizons: list[int] | None = None,
         test_baseline: bool = True,
         ap_thresholds: int | None = 100,
+        metrics: list[str] | None = None,
     ) -> None:
         super().__init__()
         # Checkpoints written by the CLI hold these as plain mappings: accept both forms.
@@ -92,6 +101,13 @@ class OGMTask(L.LightningModule):
         self.test_horizons = sorted(test_horizons or [5, 15])
         self.test_baseline = test_baseline
         self.ap_thresholds = ap_thresholds
+        self.metrics = (
+            check_metric_names(list(metrics), "model.metrics")
+            if metrics is not None
+            else list(metric_names(None))
+        )
+        if not self.metrics:
+            raise ConfigError("model.metrics must name at least one metric (or be null: all)")
         self.target_channels = head_channels(self.head_cfgs)
         self.save_hyperparameters()
 
@@ -225,19 +241,69 @@ class OGMTask(L.LightningModule):
         if values:
             self.log("val/mse", torch.stack(values).mean(), prog_bar=True)
 
-    # ------------------------------------------------------------------ test: the study's table
+    # ------------------------------------------------------------------ test: the two tables
+    def semantic_source(self) -> tuple[tuple[str, ...], list[tuple[str, int]]]:
+        """Where object recall's ground-truth classes come from in a test batch.
+
+        Returns ``(classes, places)``: the dynamic classes found among the heads' channels
+        (``("target", index)``) or the data module's evaluation-only channels
+        (``("eval", index)``), in canonical order; ``(("occupied",), [])`` when none is there
+        (objects are then the occupied components of the occupancy target).
+        """
+        dm = getattr(self.trainer, "datamodule", None) if self._trainer is not None else None
+        eval_names = list(getattr(dm, "eval_channels_in_use", []) or [])
+        classes, places = [], []
+        for c in DYNAMIC_CLASSES:
+            if c in self.target_channels:
+                classes.append(c)
+                places.append(("target", self.target_channels.index(c)))
+            elif c in eval_names:
+                classes.append(c)
+                places.append(("eval", eval_names.index(c)))
+        if not classes:
+            return (OCCUPIED_CLASS,), []
+        return tuple(classes), places
+
+    def make_metric_collection(
+        self, metrics: list[str] | None = None, horizons: list[int] | None = None, **kwargs: Any
+    ) -> nn.Module:
+        """The test metrics (``model.metrics`` unless ``metrics``) for the heads' channels, with
+        object recall reading the classes of :meth:`semantic_source`; on the module's device."""
+        classes, _ = self.semantic_source()
+        return build_metric_collection(
+            self.target_channels,
+            horizons=horizons or self.test_horizons,
+            metrics=metrics or self.metrics,
+            ap_thresholds=self.ap_thresholds,
+            kernel_options={"object_classes": classes},
+            **kwargs,
+        ).to(self.device)
+
+    def eval_semantics(self, target: Tensor, extra: Tensor | None) -> Tensor | None:
+        """``(B, T, K, H, W)`` ground truth of :meth:`semantic_source`'s classes, from the target
+        ``(B, T, C_target, H, W)`` and the evaluation-only channels ``extra`` (or ``None``)."""
+        _, places = self.semantic_source()
+        if not places:
+            return None
+        parts = []
+        for where, i in places:
+            src = target if where == "target" else extra
+            if src is None:
+                raise DataError(
+                    "test batches carry no evaluation-only channels, but object recall needs "
+                    f"them ({where} channel {i}); use OGMDataModule's test loader"
+                )
+            parts.append(src[:, :, i])
+        return torch.stack(parts, dim=2)
+
     def on_test_start(self) -> None:
-        def collection() -> nn.Module:
-            return build_metric_collection(
-                self.target_channels, horizons=self.test_horizons, ap_thresholds=self.ap_thresholds
-            ).to(self.device)
-
-        self.test_metrics = collection()
+        self.test_metrics = self.make_metric_collection()
         if self.test_baseline and not self.observes_targets:
-            self.baseline_metrics = collection()
+            self.baseline_metrics = self.make_metric_collection()
 
-    def test_step(self, batch: tuple[Tensor, Tensor], batch_idx: int) -> None:
-        inputs, target = batch
+    def test_step(self, batch: tuple[Tensor, ...], batch_idx: int) -> None:
+        inputs, target = batch[0], batch[1]
+        extra = batch[2] if len(batch) > 2 else None  # evaluation-only channels
         future = target.shape[1] - self.context
         if future < max(self.test_horizons):
             raise DataError(
@@ -247,24 +313,27 @@ class OGMTask(L.LightningModule):
         preds, _ = self(inputs, targets=target)
         fut_t = target[:, self.context :]
         assert self.test_metrics is not None
-        self.test_metrics.update(preds[:, self.context - 1 :].clamp(0, 1), fut_t)
+        sem = None
+        if getattr(self.test_metrics, "needs_semantics", False):
+            full = self.eval_semantics(target, extra)
+            sem = None if full is None else full[:, self.context :]
+        self.test_metrics.update(preds[:, self.context - 1 :].clamp(0, 1), fut_t, sem)
         if self.baseline_metrics is not None:
             last = target[:, self.context - 1 : self.context].expand_as(fut_t)
-            self.baseline_metrics.update(last, fut_t)
+            self.baseline_metrics.update(last, fut_t, sem)
 
     def on_test_epoch_end(self) -> None:
-        from ogm_lightning.report import MetricTable
+        from ogm_lightning.report import build_tables, group_headline
 
         assert self.test_metrics is not None
         name = "persistence" if self.observes_targets else self.backbone_cfg.name
         rows = {name: self.test_metrics.compute()}
         if self.baseline_metrics is not None:
             rows["persistence"] = self.baseline_metrics.compute()
-        table = MetricTable.from_results(rows)
+        table = build_tables(rows)
         self.test_results = rows
         self.test_report = table
-        headline = table.headline()
-        for key, value in headline.items():
+        for key, value in {**table.headline(), **group_headline(rows)}.items():
             self.log(f"test/{key}", value, sync_dist=False)
 
     # ------------------------------------------------------------------ predict

@@ -26,13 +26,20 @@ def default_cache_dir() -> Path:
     return Path(base) / "ogm_lightning"
 
 
+EVAL_CHANNELS_AUTO: tuple[str, ...] = ("vehicle", "pedestrian", "cyclist")
+"""Default evaluation-only channels (the dynamic classes whose components object recall counts),
+served in test batches when the data set has semantic labels."""
+
+
 class OGMSequenceDataset(Dataset):
     """Windows of one split, read lazily from the memory-mapped array.
 
     Each item is ``(input, target)``:
         input: float32 ``(frames, len(input_channels), H, W)`` in [0, 1]
         target: float32 ``(frames, len(target_channels), H, W)`` in [0, 1]
-    with ``frames`` the first ``frames`` frames of the stored sequence.
+    with ``frames`` the first ``frames`` frames of the stored sequence; with ``eval_idx`` (not
+    empty) it is ``(input, target, eval)``, ``eval`` float32 ``(frames, len(eval_idx), H, W)``:
+    ground truth for the metrics only, never fed to the model or a loss.
 
     The array is opened in each process on first access, so DataLoader workers share the page cache
     rather than receiving a pickled copy of the data.
@@ -45,9 +52,11 @@ class OGMSequenceDataset(Dataset):
         frames: int,
         input_idx: list[int],
         target_idx: list[int],
+        eval_idx: list[int] | None = None,
     ):
         self.manifest, self.split, self.frames = manifest, split, frames
         self.input_idx, self.target_idx = input_idx, target_idx
+        self.eval_idx = list(eval_idx or [])
         self._n = manifest.splits[split].num_sequences
         self._arr: np.ndarray | None = None
 
@@ -59,21 +68,25 @@ class OGMSequenceDataset(Dataset):
         state["_arr"] = None  # never pickle the memmap into workers
         return state
 
-    def __getitem__(self, i: int) -> tuple[torch.Tensor, torch.Tensor]:
+    def __getitem__(self, i: int) -> tuple[torch.Tensor, ...]:
         if self._arr is None:
             self._arr = open_split(self.manifest, self.split)
         seq = torch.from_numpy(
             np.array(self._arr[i, : self.frames])
         )  # copy: the memmap is read-only
         seq = seq.float().div_(STORAGE_SCALE)
-        return seq[:, self.input_idx].contiguous(), seq[:, self.target_idx].contiguous()
+        item = (seq[:, self.input_idx].contiguous(), seq[:, self.target_idx].contiguous())
+        if self.eval_idx:
+            return (*item, seq[:, self.eval_idx].contiguous())
+        return item
 
 
 class OGMDataModule(L.LightningDataModule):
     """Serves ``(input, target)`` batches ``(B, T, C, H, W)`` float in [0, 1].
 
-    ``T = context + horizon`` for train/val (and ``context + test_horizon`` for test/predict). The
-    input holds every frame (the model sees ground truth for the first ``context`` frames, and
+    ``T = context + horizon`` for train/val (and ``context + test_horizon`` for test/predict). Test
+    batches are ``(input, target, eval)`` when evaluation-only channels are in use
+    (:attr:`eval_channels_in_use`), ``eval (B, T, K, H, W)``. The input holds every frame (the model sees ground truth for the first ``context`` frames, and
     scheduled sampling may use later ones during training); the target holds the chosen channels of
     every frame, the task decides which of them it scores.
 
@@ -94,6 +107,11 @@ class OGMDataModule(L.LightningDataModule):
         validate: ``"full"`` scans every value before training; ``"header"`` checks manifest and
             array headers only (for very large, already checked data sets).
         generation_workers: worker processes for generating the synthetic set.
+        eval_channels: channels served in **test** batches for the metrics only (not fed to the
+            model or the loss), e.g. the semantic ground truth that object recall takes its
+            objects from while the heads predict occupancy only. ``None`` (default): the
+            dynamic classes vehicle, pedestrian, cyclist when the data set has semantic labels,
+            none otherwise (object metrics then use the occupied category); ``[]``: none.
     """
 
     def __init__(
@@ -112,6 +130,7 @@ class OGMDataModule(L.LightningDataModule):
         cache_dir: str | None = None,
         validate: str = "full",
         generation_workers: int | None = None,
+        eval_channels: list[str] | None = None,
     ) -> None:
         super().__init__()
         self.root = root
@@ -124,6 +143,7 @@ class OGMDataModule(L.LightningDataModule):
         self.cache_dir = cache_dir
         self.validate = validate
         self.generation_workers = generation_workers
+        self.eval_channels = None if eval_channels is None else list(eval_channels)
         self.manifest: Manifest | None = None
         self._check_options()
 
@@ -135,6 +155,10 @@ class OGMDataModule(L.LightningDataModule):
             raise ConfigError(f"data.num_workers must be >= 0, got {self.num_workers}")
         channel_indices(self.input_channels)
         channel_indices(self.target_channels)
+        if self.eval_channels is not None:
+            channel_indices(self.eval_channels)
+            if len(set(self.eval_channels)) != len(self.eval_channels):
+                raise ConfigError(f"data.eval_channels repeat a name: {self.eval_channels}")
         if self.validate not in ("full", "header"):
             raise ConfigError(f"data.validate must be 'full' or 'header', got {self.validate!r}")
         if self.root is not None and not Path(self.root).expanduser().exists():
@@ -184,10 +208,22 @@ class OGMDataModule(L.LightningDataModule):
         self._check_channels(manifest)
         self.manifest = manifest
 
+    @property
+    def eval_channels_in_use(self) -> list[str]:
+        """The evaluation-only channels test batches carry (``data.eval_channels`` resolved
+        against the data set: the dynamic classes when it has semantics and the option is unset)."""
+        if self.eval_channels is not None:
+            return list(self.eval_channels)
+        m = self.manifest
+        if m is None or not m.semantic_available:
+            return []
+        return [c for c in EVAL_CHANNELS_AUTO if c in m.channels]
+
     def _check_channels(self, manifest: Manifest) -> None:
         for role, names in (
             ("input_channels", self.input_channels),
             ("target_channels", self.target_channels),
+            ("eval_channels", self.eval_channels or []),
         ):
             missing = [c for c in names if c not in manifest.channels]
             if missing:
@@ -203,22 +239,27 @@ class OGMDataModule(L.LightningDataModule):
                     )
 
     # ------------------------------------------------------------------ loaders
-    def dataset(self, split: str, frames: int) -> OGMSequenceDataset:
-        """The windows of ``split``, each cut to its first ``frames`` frames."""
+    def dataset(self, split: str, frames: int, *, with_eval: bool = False) -> OGMSequenceDataset:
+        """The windows of ``split``, each cut to its first ``frames`` frames; ``with_eval`` adds
+        the evaluation-only channels (:attr:`eval_channels_in_use`) as a third item."""
         if self.manifest is None:
             self.setup(None)
         assert self.manifest is not None
+        available = self.manifest.channels
         return OGMSequenceDataset(
             self.manifest,
             split,
             frames,
-            channel_indices(self.input_channels, available=self.manifest.channels),
-            channel_indices(self.target_channels, available=self.manifest.channels),
+            channel_indices(self.input_channels, available=available),
+            channel_indices(self.target_channels, available=available),
+            channel_indices(self.eval_channels_in_use, available=available) if with_eval else None,
         )
 
-    def _loader(self, split: str, frames: int, shuffle: bool) -> DataLoader:
+    def _loader(
+        self, split: str, frames: int, shuffle: bool, with_eval: bool = False
+    ) -> DataLoader:
         return DataLoader(
-            self.dataset(split, frames),
+            self.dataset(split, frames, with_eval=with_eval),
             batch_size=self.batch_size,
             shuffle=shuffle,
             num_workers=self.num_workers,
@@ -234,7 +275,7 @@ class OGMDataModule(L.LightningDataModule):
         return self._loader("val", self.stage_frames("fit"), shuffle=False)
 
     def test_dataloader(self) -> DataLoader:
-        return self._loader(self.test_split, self.stage_frames("test"), shuffle=False)
+        return self._loader(self.test_split, self.stage_frames("test"), False, with_eval=True)
 
     def predict_dataloader(self) -> DataLoader:
         return self._loader(self.predict_split, self.stage_frames("predict"), shuffle=False)

@@ -13,7 +13,10 @@ Pure Python / torch (no Lightning). Typical use::
 
 Table layout (study tables 4.2 / 4.3 / C.1): one row per horizon x channel x run, grouped by
 horizon ("T = 5", "T = 15"); columns MSE (x10^-2), IS, AP, Accuracy, each "mean ± std" over
-sequences.
+sequences. :func:`build_tables` adds the second table of the registry's "extra" metrics (object
+recall / precision, blur, entropy, soft-IoU, ECE, occupancy only) as ``table.extra``; it is
+printed after the first and written as ``metrics_extra.csv`` / ``.md``; its object columns are
+followed by ``n``, the sequences behind the mean (a sequence without objects has no recall).
 
 CSV (machine-readable, unscaled values: MSE is *not* multiplied by 100): one row per
 run x horizon x channel with columns ``run, horizon, channel`` then, per metric ``m`` in
@@ -42,14 +45,18 @@ from ogm_lightning.report.table import (
     COMPARISON_STEM,
     CURVES_COLUMNS,
     CURVES_CSV,
+    EXTRA_SUFFIX,
+    EXTRA_TITLE,
     MINUS,
     TABLE_STEM,
     TABLE_SUBDIR,
     MetricTable,
     Result,
     TableRow,
+    build_tables,
     format_change,
     format_stat,
+    group_headline,
     metric_order,
 )
 
@@ -58,16 +65,20 @@ __all__ = [
     "COMPARISON_STEM",
     "CURVES_COLUMNS",
     "CURVES_CSV",
+    "EXTRA_SUFFIX",
+    "EXTRA_TITLE",
     "MINUS",
     "TABLE_STEM",
     "TABLE_SUBDIR",
     "MetricTable",
     "Result",
     "TableRow",
+    "build_tables",
     "curves_csv",
     "find_table",
     "format_change",
     "format_stat",
+    "group_headline",
     "join_reports",
     "metric_order",
     "print_table",

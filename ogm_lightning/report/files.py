@@ -15,6 +15,8 @@ from ogm_lightning.report.table import (
     COMPARISON_STEM,
     CURVES_COLUMNS,
     CURVES_CSV,
+    EXTRA_SUFFIX,
+    EXTRA_TITLE,
     TABLE_STEM,
     TABLE_SUBDIR,
     MetricTable,
@@ -31,27 +33,40 @@ from ogm_lightning.tables import csv_text
 def print_table(
     table: MetricTable, *, title: str | None = None, file: TextIO | None = None
 ) -> None:
-    """Print ``table``: a rich table on an interactive terminal, plain text otherwise (logs and
-    pipes keep every cell on one line)."""
+    """Print ``table``, then its :attr:`~MetricTable.extra` table: rich tables on an interactive
+    terminal, plain text otherwise (logs and pipes keep every cell on one line)."""
     out = file or sys.stdout
-    if out.isatty():
-        from rich.console import Console
+    parts = [(title, table)]
+    if table.extra is not None and table.extra.entries:
+        parts.append((EXTRA_TITLE, table.extra))
+    for i, (head, t) in enumerate(parts):
+        if out.isatty():
+            from rich.console import Console
 
-        Console(file=out).print(table.to_rich(title=title))
-        return
-    if title:
-        out.write(f"{title}\n")
-    out.write(table.to_text())
+            Console(file=out).print(t.to_rich(title=head))
+            continue
+        if i:
+            out.write("\n")
+        if head:
+            out.write(f"{head}\n")
+        out.write(t.to_text())
 
 
 def write_table(table: MetricTable, directory: str | Path, *, stem: str = TABLE_STEM) -> list[Path]:
-    """Write ``{stem}.csv`` and ``{stem}.md`` into ``directory`` (created); returns both paths."""
+    """Write ``{stem}.csv`` and ``{stem}.md`` into ``directory`` (created), and the
+    :attr:`~MetricTable.extra` table as ``{stem}_extra.csv`` / ``.md``; returns the paths."""
     out = Path(directory)
     out.mkdir(parents=True, exist_ok=True)
-    csv_path, md_path = out / f"{stem}.csv", out / f"{stem}.md"
-    csv_path.write_text(table.to_csv(), encoding="utf-8")
-    md_path.write_text(table.to_markdown(), encoding="utf-8")
-    return [csv_path, md_path]
+    paths = []
+    parts = [(stem, table)]
+    if table.extra is not None and table.extra.entries:
+        parts.append((stem + EXTRA_SUFFIX, table.extra))
+    for name, t in parts:
+        csv_path, md_path = out / f"{name}.csv", out / f"{name}.md"
+        csv_path.write_text(t.to_csv(), encoding="utf-8")
+        md_path.write_text(t.to_markdown(), encoding="utf-8")
+        paths += [csv_path, md_path]
+    return paths
 
 
 def curves_csv(results: Mapping[str, Result] | Result) -> str:
@@ -98,12 +113,21 @@ def find_table(path: str | Path) -> Path:
 
 
 def read_table(path: str | Path) -> MetricTable:
-    """Read a table written by :func:`write_table` (a run directory or the CSV file itself).
+    """Read a table written by :func:`write_table` (a run directory or the CSV file itself),
+    with its extra table when ``{stem}_extra.csv`` lies next to it.
 
     Raises:
         DataError: no table, or a CSV without the expected columns / numbers.
     """
     p = find_table(path)
+    table = _read_csv(p)
+    extra = p.with_name(f"{p.stem}{EXTRA_SUFFIX}{p.suffix}")
+    if not p.stem.endswith(EXTRA_SUFFIX) and extra.is_file():
+        table.extra = _read_csv(extra)
+    return table
+
+
+def _read_csv(p: Path) -> MetricTable:
     with p.open(newline="", encoding="utf-8") as fh:
         reader = csv.DictReader(fh)
         fields = reader.fieldnames or []
@@ -156,8 +180,12 @@ def join_reports(
         names: one label per run; default each run directory's name. Empty = default.
         baseline: the reference run, by label (e.g. ``"l1"`` or ``"l1/persistence"``) or by
             index into ``run_dirs``; default the first run.
-        out_dir: if given, also write ``comparison.csv`` and ``comparison.md`` there.
+        out_dir: if given, also write ``comparison.csv`` and ``comparison.md`` there (and
+            ``comparison_extra.*`` for the extra tables).
         metrics: column subset; default the metrics every run has.
+
+    When every run also has an extra table (``metrics_extra.csv``), they are joined the same
+    way into the result's :attr:`~MetricTable.extra` table.
 
     Returns:
         a :class:`MetricTable` (``str()`` renders it as text) with ``baseline`` set, rows ordered
@@ -181,6 +209,35 @@ def join_reports(
         raise ConfigError(f"report: run names must be distinct; got {names} (pass --names)")
 
     tables = [read_table(d) for d in run_dirs]
+    extras = [t.extra for t in tables]
+    has_extra = all(e is not None and e.entries for e in extras)
+    if metrics is None:
+        result = _join(tables, names, baseline, None)
+        if has_extra:
+            result.extra = _join(extras, names, baseline, None)  # type: ignore[arg-type]
+    else:
+        _metric_order(metrics, set())  # unknown names are an error
+        in_extra = {m for e in extras if e is not None for m in e.metrics}
+        second = [m for m in metrics if m in in_extra and has_extra]
+        first = [m for m in metrics if m not in second]
+        if first:
+            result = _join(tables, names, baseline, first)
+            if second:
+                result.extra = _join(extras, names, baseline, second)  # type: ignore[arg-type]
+        else:
+            result = _join(extras, names, baseline, second)  # type: ignore[arg-type]
+    if out_dir is not None:
+        write_table(result, out_dir, stem=COMPARISON_STEM)
+    return result
+
+
+def _join(
+    tables: Sequence[MetricTable],
+    names: Sequence[str],
+    baseline: str | int | None,
+    metrics: Sequence[str] | None,
+) -> MetricTable:
+    """One table's comparison (see :func:`join_reports`)."""
     rows: list[TableRow] = []
     labels: list[str] = []
     for name, table in zip(names, tables):
@@ -216,10 +273,7 @@ def join_reports(
         r.change = {m: None if r.run == base else _change(r, ref, m) for m in order}
     channel_order = list(dict.fromkeys(r.channel for r in rows))
     rows.sort(key=lambda r: (r.horizon, channel_order.index(r.channel), labels.index(r.run)))
-    result = MetricTable(rows, metrics=order, baseline=base)
-    if out_dir is not None:
-        write_table(result, out_dir, stem=COMPARISON_STEM)
-    return result
+    return MetricTable(rows, metrics=order, baseline=base)
 
 
 def _change(row: TableRow, ref: TableRow | None, metric: str) -> float | None:

@@ -19,6 +19,10 @@ TABLE_STEM = "metrics"
 """A run's table is ``{TABLE_STEM}.csv`` / ``.md``; :func:`join_reports` looks for the CSV in the
 run directory itself or in its ``tables/`` sub-directory."""
 TABLE_SUBDIR = "tables"
+EXTRA_SUFFIX = "_extra"
+"""The second table (the extra diagnostics) is written next to the first as
+``{stem}{EXTRA_SUFFIX}.csv`` / ``.md`` (``metrics_extra.csv``, ``comparison_extra.csv``)."""
+EXTRA_TITLE = "Blur, object and calibration metrics (occupancy)"
 CURVES_CSV = "curves.csv"
 CURVES_COLUMNS: tuple[str, ...] = ("run", "channel", "metric", "step", "mean", "std", "value", "n")
 """Columns of :func:`curves_csv`: ``mean``/``std`` over sequences, ``value`` pooled over grids."""
@@ -55,11 +59,19 @@ class TableRow:
 
 @dataclass
 class MetricTable:
-    """Rows of the study's table plus rendering; ``baseline`` names the reference run, if any."""
+    """Rows of the study's table plus rendering; ``baseline`` names the reference run, if any.
+
+    ``extra``: a second table (the registry's ``"extra"`` metrics) that travels with this one:
+    :func:`~ogm_lightning.report.print_table` prints it after this one, ``write_table`` writes it
+    as ``{stem}_extra.csv`` / ``.md``, ``read_table`` / ``join_reports`` read and join it,
+    :meth:`headline` and ``str()`` include it. :meth:`to_markdown`, :meth:`to_text`,
+    :meth:`to_csv`, :meth:`columns` and :meth:`rows` are this table's only.
+    """
 
     entries: list[TableRow]
     metrics: tuple[str, ...] = field(default_factory=metric_order)
     baseline: str | None = None
+    extra: MetricTable | None = None
 
     # ---------------------------------------------------------------- construction
     @classmethod
@@ -102,13 +114,16 @@ class MetricTable:
         return list(dict.fromkeys(r.run for r in self.entries))
 
     def headline(self) -> dict[str, float]:
-        """Means for a logger: ``"{run}/T{h}/{channel}/{metric}"`` (no ``run/`` when unlabelled)."""
+        """Means for a logger: ``"{run}/T{h}/{channel}/{metric}"`` (no ``run/`` when unlabelled),
+        of this table and its :attr:`extra` table."""
         out: dict[str, float] = {}
         for r in self.entries:
             prefix = f"{r.run}/" if r.run else ""
             for m in self.metrics:
                 if m in r.stats:
                     out[f"{prefix}T{r.horizon}/{r.channel}/{m}"] = r.stats[m][0]
+        if self.extra is not None:
+            out.update(self.extra.headline())
         return out
 
     def columns(self) -> list[str]:
@@ -152,13 +167,33 @@ class MetricTable:
             text += f" ({format_change(row.change.get(m))})"
         return text
 
+    def _shown(self) -> list[tuple[str, bool]]:
+        """Rendered columns: ``(metric, False)`` its value, ``(metric, True)`` its ``n`` (for the
+        metrics whose registry entry asks for it: undefined for some sequences)."""
+        out: list[tuple[str, bool]] = []
+        for m in self.metrics:
+            out.append((m, False))
+            if COLUMNS[m].show_n:
+                out.append((m, True))
+        return out
+
     def header(self) -> list[str]:
-        """Rendered column titles (metrics with their direction arrow)."""
-        return self._key_columns() + [COLUMNS[m].label for m in self.metrics]
+        """Rendered column titles (metrics with their direction arrow; ``n`` columns count the
+        sequences behind the mean of the metric on their left)."""
+        return self._key_columns() + [
+            "n" if is_n else COLUMNS[m].label for m, is_n in self._shown()
+        ]
 
     def cells(self) -> list[list[str]]:
         """Rendered cells, one list per row (``mean ± std`` and, joined, the change)."""
-        return [self._key_cells(r) + [self._cell(r, m) for m in self.metrics] for r in self.entries]
+        return [
+            self._key_cells(r)
+            + [
+                (str(r.stats[m][2]) if m in r.stats else "—") if is_n else self._cell(r, m)
+                for m, is_n in self._shown()
+            ]
+            for r in self.entries
+        ]
 
     def _note(self) -> str:
         if self.baseline is None:
@@ -182,7 +217,9 @@ class MetricTable:
         return text_table(self.header(), self.cells(), rules_before=rules, note=self._note())
 
     def __str__(self) -> str:
-        return self.to_text()
+        if self.extra is None or not self.extra.entries:
+            return self.to_text()
+        return f"{self.to_text()}\n{EXTRA_TITLE}\n{self.extra.to_text()}"
 
     def to_csv(self) -> str:
         """Machine-readable CSV (see module doc): unscaled, full precision."""
@@ -195,21 +232,61 @@ class MetricTable:
         table = Table(title=title, caption=self._note())
         for h in self._key_columns():
             table.add_column(h, no_wrap=True)
-        for m in self.metrics:
-            table.add_column(COLUMNS[m].label, justify="right", no_wrap=True)
+        shown = self._shown()
+        for title in self.header()[len(self._key_columns()) :]:
+            table.add_column(title, justify="right", no_wrap=True)
         n_keys = len(self._key_columns())
         for i, (r, cells) in enumerate(zip(self.entries, self.cells())):
             if i and r.horizon != self.entries[i - 1].horizon:
                 table.add_section()  # a rule between horizons, as in the study's tables
             styled = cells[:n_keys]
-            for m, text in zip(self.metrics, cells[n_keys:]):
-                c = r.change.get(m)
+            for (m, is_n), text in zip(shown, cells[n_keys:]):
+                c = None if is_n else r.change.get(m)
                 if self.baseline is not None and c is not None and c != 0:
                     better = (c > 0) == COLUMNS[m].higher_is_better
                     text = f"[{'green' if better else 'red'}]{text}[/]"
                 styled.append(text)
             table.add_row(*styled)
         return table
+
+
+def build_tables(
+    results: Mapping[str, Result] | Result, *, metrics: Sequence[str] | None = None
+) -> MetricTable:
+    """The test's tables from ``OGMMetricCollection.compute()`` outputs: the registry's
+    ``"study"`` metrics (MSE, IS, AP, Accuracy) first, the ``"extra"`` ones as its
+    :attr:`MetricTable.extra` table. With only one kind present that one is the table.
+
+    ``metrics``: restrict to these names (default every metric present).
+    """
+    named: Mapping[str, Result] = {"": results} if "horizons" in results else results  # type: ignore[assignment,dict-item]
+    present = {m for r in named.values() for (_, _, m) in r.get("horizons", {})}
+    if metrics is not None:
+        _metric_order(metrics, present)  # unknown names are an error
+        present &= set(metrics)
+    tables = []
+    for kind in ("study", "extra"):
+        names = [m for m, info in METRICS.items() if info.table == kind and m in present]
+        if names:
+            tables.append(MetricTable.from_results(results, metrics=names))
+    if not tables:
+        return MetricTable.from_results(results, metrics=[])
+    first = tables[0]
+    if len(tables) > 1:
+        first.extra = tables[1]
+    return first
+
+
+def group_headline(results: Mapping[str, Result]) -> dict[str, float]:
+    """Means of the per-group values (object recall per class / size bucket) for a logger:
+    ``"{run}/T{h}/{channel}/{metric}/{group}"``."""
+    out: dict[str, float] = {}
+    for run, result in results.items():
+        prefix = f"{run}/" if run else ""
+        for (h, ch, m), groups in result.get("groups", {}).items():
+            for label, s in groups.items():
+                out[f"{prefix}T{h}/{ch}/{m}/{label}"] = _float(s["mean"])
+    return out
 
 
 def _metric_order(metrics: Sequence[str] | None, present: set[str]) -> tuple[str, ...]:
