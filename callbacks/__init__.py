@@ -6,6 +6,7 @@ Each is configured in YAML by ``class_path`` (see ``configs/trainer/callbacks.ya
 * :class:`SemanticMaps`: the same layout for the semantic channels as one RGB map.
 * :class:`RolloutVideo`: GIF of ground truth beside prediction over the long-test rollout.
 * :class:`HorizonCurves`: every metric against the prediction step, plot + CSV.
+* :class:`ReliabilityDiagram`: the calibration of the occupancy probability at test end.
 * :class:`ClassStatistics`: the data set's class table, once.
 * :class:`OGMSaveConfigCallback` / :func:`push_config`: the resolved CLI config into ``wandb.config``.
 
@@ -16,6 +17,7 @@ TensorBoard loggers also receive them. Rendering lives in :mod:`ogm_lightning.vi
 from callbacks.class_statistics import ClassStatistics
 from callbacks.horizon_curves import HorizonCurves
 from callbacks.prediction_grid import PredictionGrid
+from callbacks.reliability_diagram import ReliabilityDiagram
 from callbacks.rollout_video import RolloutVideo
 from callbacks.semantic_maps import SemanticMaps
 from callbacks.wandb_config import OGMSaveConfigCallback, push_config, resolved_config
@@ -25,6 +27,7 @@ __all__ = [
     "HorizonCurves",
     "OGMSaveConfigCallback",
     "PredictionGrid",
+    "ReliabilityDiagram",
     "RolloutVideo",
     "SemanticMaps",
     "push_config",

@@ -7,6 +7,7 @@ from typing import Any
 
 import lightning as L
 import numpy as np
+import torch
 from lightning.pytorch.callbacks import Callback
 
 from callbacks import _common as C
@@ -47,31 +48,40 @@ def curve_rows(results: dict[str, Any]) -> list[list[Any]]:
 
 def curve_plot(results: dict[str, Any], *, title: str | None = None) -> np.ndarray:
     """One row of panels per channel, one column per metric, one line per model (the
-    persistence baseline dashed) → RGB ``(H, W, 3)`` uint8."""
-    curves: dict[str, dict[str, dict[str, Any]]] = {}
+    persistence baseline dashed) → RGB ``(H, W, 3)`` uint8. The registry's ``"extra"`` metrics
+    (object recall, blur, calibration, ...) form a second figure below the study's metrics."""
+    curves: dict[bool, dict[str, dict[str, dict[str, Any]]]] = {}
     metrics_seen: list[str] = []
     for name, res in results.items():
         for (ch, m), s in res.get("steps", {}).items():
-            curves.setdefault(ch, {}).setdefault(m, {})[name] = s["mean"]
+            extra = m in METRICS and METRICS[m].table == "extra"
+            curves.setdefault(extra, {}).setdefault(ch, {}).setdefault(m, {})[name] = s["mean"]
             if m not in metrics_seen:
                 metrics_seen.append(m)
     order = [m for m in METRICS if m in metrics_seen] + [
         m for m in metrics_seen if m not in METRICS
     ]
     shown = {m: METRICS[m].long_name or m if m in METRICS else m for m in order}
-    rows = {
-        ch: {shown[m]: panels[m] for m in order if m in panels}
-        for ch, panels in sorted(
-            curves.items(), key=lambda kv: CHANNELS.index(kv[0]) if kv[0] in CHANNELS else 99
-        )
-    }
     ylabels = {shown[m]: METRICS[m].axis_label if m in METRICS else m for m in order}
     styles = {"persistence": {"linestyle": "--", "color": "0.45"}}
-    return viz.horizon_curve_plot(rows, styles=styles, ylabels=ylabels, title=title)
+    images = []
+    for extra in sorted(curves):
+        rows = {
+            ch: {shown[m]: panels[m] for m in order if m in panels}
+            for ch, panels in sorted(
+                curves[extra].items(),
+                key=lambda kv: CHANNELS.index(kv[0]) if kv[0] in CHANNELS else 99,
+            )
+        }
+        head = title if not images else None
+        images.append(viz.horizon_curve_plot(rows, styles=styles, ylabels=ylabels, title=head))
+    return viz.stack_images(images, sep=8)
 
 
 class HorizonCurves(Callback):
-    """Per-step curves of MSE, IS, AP and Accuracy for every predicted channel.
+    """Per-step curves of every test metric for every predicted channel: MSE, IS, AP and
+    Accuracy, and for occupancy the extra diagnostics (object recall / precision, blur,
+    entropy, soft-IoU, ECE) in a row of their own.
 
     * at the end of ``test``: the task's test metrics (the same numbers as the test table, over
       the whole test split), with the persistence baseline when the task evaluated it;
@@ -91,8 +101,9 @@ class HorizonCurves(Callback):
         max_sequences: at most this many sequences for the fit-end evaluation, drawn with
             ``seed`` (``None``: the whole split).
         seed: seed of their choice.
-        metrics: registered metric names for the fit-end evaluation (default: the study table's
-            ``mse, is, ap, accuracy``).
+        metrics: registered metric names for the fit-end evaluation (default: the task's
+            ``model.metrics``, all registered metrics unless set; object recall reads the
+            semantic ground truth of the data module's evaluation-only channels, as in ``test``).
         baseline: add the persistence baseline (last observed frame) to the fit-end evaluation.
         batch_size: sequences per forward pass (default: the data module's batch size).
     """
@@ -117,7 +128,7 @@ class HorizonCurves(Callback):
         check_metric_names(metrics or [], "HorizonCurves")
         self.at_fit_end, self.at_test_end = at_fit_end, at_test_end
         self.split, self.max_sequences, self.seed = split, max_sequences, seed
-        self.metrics = list(metrics) if metrics else list(metric_names("study"))
+        self.metrics = list(metrics) if metrics else None
         self.baseline, self.batch_size = baseline, batch_size
         self.indices: list[int] = []
         self.last_paths: dict[str, Path] = {}
@@ -145,11 +156,15 @@ class HorizonCurves(Callback):
         chans = list(pl_module.target_channels)
         ap_bins = getattr(pl_module, "ap_thresholds", None) or 100
 
+        task_make = getattr(pl_module, "make_metric_collection", None)
+
         def make() -> Any:
+            if task_make is not None:  # the task's metrics and object classes
+                return task_make(metrics=self.metrics, horizons=[future], sync_on_compute=False)
             return build_metric_collection(
                 chans,
                 horizons=[future],
-                metrics=self.metrics,
+                metrics=self.metrics or list(metric_names("study")),
                 ap_thresholds=ap_bins,
                 sync_on_compute=False,
             ).to(pl_module.device)
@@ -164,11 +179,22 @@ class HorizonCurves(Callback):
         )
         ds = dm.dataset(self._split, self._frames)
         bs = self.batch_size or int(getattr(dm, "batch_size", 8))
-        for _x, y, p in C.rollouts(trainer, pl_module, ds, self.indices, bs):
+        needs_sem = bool(getattr(model, "needs_semantics", False))
+        ds_eval = dm.dataset(self._split, self._frames, with_eval=True) if needs_sem else None
+        chunks = [self.indices[i : i + max(1, bs)] for i in range(0, len(self.indices), max(1, bs))]
+        for chunk, (_x, y, p) in zip(chunks, C.rollouts(trainer, pl_module, ds, self.indices, bs)):
             fut_t = y[:, ctx:].float()
-            model.update(p[:, ctx - 1 :], fut_t)
+            sem = None
+            if ds_eval is not None:
+                items = [ds_eval[i] for i in chunk]
+                extra = (
+                    torch.stack([it[2] for it in items]).to(y.device) if len(items[0]) > 2 else None
+                )
+                full = pl_module.eval_semantics(y, extra)
+                sem = None if full is None else full[:, ctx:]
+            model.update(p[:, ctx - 1 :], fut_t, sem)
             if base is not None:
-                base.update(y[:, ctx - 1 : ctx].float().expand_as(fut_t), fut_t)
+                base.update(y[:, ctx - 1 : ctx].float().expand_as(fut_t), fut_t, sem)
         out = {_model_name(pl_module): model.compute()}
         if base is not None:
             out["persistence"] = base.compute()

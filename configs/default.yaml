@@ -50,6 +50,8 @@ trainer:
         at_test_end: true
         max_sequences: 32  # fit-end evaluation: at most this many long-test sequences
         seed: 0
+    # calibration of the occupancy probability (the ECE's bins) at test end
+    - class_path: callbacks.ReliabilityDiagram
     # the data set's class table, once
     - class_path: callbacks.ClassStatistics
 model:
