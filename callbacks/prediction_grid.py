@@ -12,7 +12,59 @@ from lightning.pytorch.callbacks import Callback
 
 from callbacks import _common as C
 from ogm_lightning import viz
-from ogm_lightning.errors import ConfigError
+from ogm_lightning.channels import OCCUPANCY, OCCUPANCY_THRESHOLDS
+from ogm_lightning.errors import ConfigError, ShapeError
+from ogm_lightning.metrics.registry import KernelOptions, metric_info
+
+KEPT_COLOR = (0, 230, 0)
+LOST_COLOR = (255, 30, 30)
+
+
+def _grow(mask: np.ndarray) -> np.ndarray:
+    """``(..., H, W)`` bool dilated by one cell (3 x 3, 8-neighbourhood)."""
+    pad = [(0, 0)] * (mask.ndim - 2) + [(1, 1), (1, 1)]
+    p = np.pad(mask, pad)
+    h, w = mask.shape[-2:]
+    out = np.zeros_like(mask)
+    for dy in range(3):
+        for dx in range(3):
+            out |= p[..., dy : dy + h, dx : dx + w]
+    return out
+
+
+def outline_objects(
+    rgb: np.ndarray,
+    labels: np.ndarray,
+    kept: np.ndarray,
+    *,
+    kept_color: tuple[int, int, int] = KEPT_COLOR,
+    lost_color: tuple[int, int, int] = LOST_COLOR,
+) -> np.ndarray:
+    """Outline objects on frames: a one-cell ring around each, green when kept, red when lost.
+
+    Args:
+        rgb: ``(T, H, W, 3)`` uint8 frames (e.g. the coloured prediction).
+        labels: ``(T, K, H, W)`` int object labels (0 background) as
+            :meth:`~ogm_lightning.metrics.objects.ObjectRecallStats.objects` gives them.
+        kept: ``(n + 1,)`` bool, ``kept[i]`` for object ``i``.
+
+    Returns:
+        a copy of ``rgb`` with the rings drawn just outside the objects (the cells under an
+        object keep the prediction's colour); lost rings are drawn over kept ones.
+    """
+    if rgb.ndim != 4 or labels.ndim != 4 or labels.shape[0] != rgb.shape[0]:
+        raise ShapeError(
+            f"outline_objects: rgb (T, H, W, 3) and labels (T, K, H, W) must share T, H, W; got "
+            f"{rgb.shape} and {labels.shape}"
+        )
+    out = rgb.copy()
+    obj = labels > 0
+    inside = obj.any(axis=1)
+    flags = kept[labels]
+    for mask, colour in ((obj & flags, kept_color), (obj & ~flags, lost_color)):
+        ring = _grow(mask.any(axis=1)) & ~inside
+        out[ring] = colour
+    return out
 
 
 class PredictionGrid(Callback):
@@ -38,6 +90,11 @@ class PredictionGrid(Callback):
         labels: draw row labels and time headers.
         at_test_end: also render once at the end of ``test``.
         batch_size: sequences per forward pass (default: the data module's batch size).
+        objects: outline the ground-truth objects on the predicted frames, green when the
+            prediction keeps them and red when it loses them, by the rule of the test's object
+            recall (its kernel, registry defaults: 8-connected components of the dynamic classes,
+            or of the occupied category without semantics; kept when half of the cells have a
+            predicted occupied cell within one cell). Needs the occupancy head.
     """
 
     kind = "prediction_grid"
@@ -56,6 +113,7 @@ class PredictionGrid(Callback):
         labels: bool = True,
         at_test_end: bool = False,
         batch_size: int | None = None,
+        objects: bool = False,
     ) -> None:
         name = type(self).__name__
         if every_n_epochs < 0:
@@ -78,6 +136,7 @@ class PredictionGrid(Callback):
         self.steps = list(steps) if steps is not None else None
         self.scale, self.ego, self.labels = scale, ego, labels
         self.at_test_end, self.batch_size = at_test_end, batch_size
+        self.objects = bool(objects)
         self.indices: list[int] = []
         self.last_path: Path | None = None
         self._active = False
@@ -86,6 +145,8 @@ class PredictionGrid(Callback):
     def _check_channels(self, pl_module: L.LightningModule) -> bool:
         """Resolve what to draw from the heads' channels; ``False`` disables the callback."""
         self._index = C.predicted_index(pl_module, self.channel, type(self).__name__)
+        if self.objects:
+            self._occ = C.predicted_index(pl_module, OCCUPANCY, f"{type(self).__name__} (objects)")
         return True
 
     def setup(self, trainer: L.Trainer, pl_module: L.LightningModule, stage: str) -> None:
@@ -144,9 +205,13 @@ class PredictionGrid(Callback):
         ds = self._dm.dataset(self.split, self._frames)
         bs = self.batch_size or int(getattr(self._dm, "batch_size", 8))
         x, y, p = C.collect(trainer, pl_module, ds, self.indices, bs)
+        outlines = self._objects(pl_module, y, p) if self.objects else None
         blocks = []
         for k, idx in enumerate(self.indices):
             inputs, target, pred = self.tiles(x[k], y[k], p[k])
+            if outlines is not None:
+                labels, kept = outlines[k]
+                pred = outline_objects(viz.to_rgb(pred), labels, kept)
             blocks.append(
                 viz.prediction_grid(
                     inputs,
@@ -169,8 +234,36 @@ class PredictionGrid(Callback):
         self.last_path = path
         return path
 
+    def _objects(
+        self, pl_module: L.LightningModule, y: np.ndarray, p: np.ndarray
+    ) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Per drawn sequence: object labels ``(F, K, H, W)`` of its future ground truth and the
+        kept flags, from the object-recall kernel of the metric registry."""
+        import torch
+
+        source = getattr(pl_module, "semantic_source", None)
+        classes = source()[0] if source is not None else ("occupied",)
+        options = KernelOptions(OCCUPANCY_THRESHOLDS, None, "zero", "skip", object_classes=classes)
+        kernel = metric_info("object_recall").kernel(options, OCCUPANCY)
+        ctx = self._context
+        sem = None
+        if kernel.semantic:
+            ds = self._dm.dataset(self.split, self._frames, with_eval=True)
+            items = [ds[i] for i in self.indices]
+            extra = torch.stack([it[2] for it in items]) if len(items[0]) > 2 else None
+            sem = pl_module.eval_semantics(torch.from_numpy(y), extra)[:, ctx:]
+        out = []
+        for k in range(len(self.indices)):
+            labels, kept = kernel.objects(  # type: ignore[attr-defined]
+                torch.from_numpy(p[k, ctx - 1 :, self._occ]),
+                torch.from_numpy(y[k, ctx:, self._occ]),
+                None if sem is None else sem[k],
+            )
+            out.append((labels.numpy(), kept.numpy()))
+        return out
+
     def _what(self) -> str:
-        return self.channel
+        return f"{self.channel}, objects kept / lost" if self.objects else self.channel
 
     def _title(self, idx: int, when: str) -> str:
         return f"{self.split} #{idx} {self._what()} {when}".strip()

@@ -15,7 +15,8 @@ trainer:
       offline: true
       group: default
   callbacks:
-    # inputs, then GT and prediction for future steps 1, 3, 6, ... (and the last), every epoch
+    # inputs, then GT and prediction for future steps 1, 3, 6, ... (and the last), every epoch;
+    # GT objects outlined on the prediction: green kept, red lost (the object-recall rule)
     - class_path: callbacks.PredictionGrid
       init_args:
         every_n_epochs: 1
@@ -24,6 +25,7 @@ trainer:
         seed: 0
         channel: occupancy
         every: 3
+        objects: true
     # the same layout as one RGB semantic map; `skip` keeps this list usable for occupancy-only
     # heads (set on_missing: error to insist on semantic heads)
     - class_path: callbacks.SemanticMaps

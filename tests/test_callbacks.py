@@ -18,6 +18,7 @@ from callbacks import (
     HorizonCurves,
     OGMSaveConfigCallback,
     PredictionGrid,
+    ReliabilityDiagram,
     RolloutVideo,
     SemanticMaps,
     push_config,
@@ -25,6 +26,7 @@ from callbacks import (
 from callbacks import _common as C
 from ogm_lightning.channels import SEMANTIC_CLASSES
 from ogm_lightning.errors import ConfigError
+from ogm_lightning.metrics import metric_names
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -262,10 +264,11 @@ def test_fit_and_test_with_every_callback_wandb_offline(
         group="tests",
     )
     cbs = [
-        PredictionGrid(num_sequences=2, ego=True),
+        PredictionGrid(num_sequences=2, ego=True, objects=True),
         SemanticMaps(num_sequences=2, mode="intensity"),
         RolloutVideo(num_sequences=1),
         HorizonCurves(max_sequences=2, metrics=["mse", "ap"]),  # IS is the costly one
+        ReliabilityDiagram(),
         ClassStatistics(),
     ]
     config = {
@@ -313,9 +316,12 @@ def test_fit_and_test_with_every_callback_wandb_offline(
     rows = _read_csv(run / "tables" / "horizon_curves_test.csv")
     assert {r["run"] for r in rows} == {"predrnnpp", "persistence"}
     assert {r["channel"] for r in rows} == set(task.target_channels)
-    assert {r["metric"] for r in rows} == {"mse", "is", "ap", "accuracy"}
+    study, extra = metric_names("study"), metric_names("extra")
+    assert {r["metric"] for r in rows} == {*study, *extra}
+    assert {r["channel"] for r in rows if r["metric"] in extra} == {"occupancy"}
     assert max(int(r["step"]) for r in rows) == 15
-    assert len(rows) == 2 * 7 * 4 * 15
+    assert len(rows) == 2 * (7 * 4 + len(extra)) * 15
+    assert (media / "reliability_diagram" / "test_T15.png").is_file()
     fit_rows = _read_csv(run / "tables" / "horizon_curves_fit_end.csv")
     assert len(fit_rows) == 2 * 7 * 2 * 15 and {r["metric"] for r in fit_rows} == {"mse", "ap"}
     stats = _read_csv(run / "tables" / "class_statistics.csv")
@@ -330,6 +336,7 @@ def test_fit_and_test_with_every_callback_wandb_offline(
     assert list((wmedia / "images" / "val").glob("semantic_maps_*.png"))
     assert list((wmedia / "images" / "fit_end").glob("horizon_curves_*.png"))
     assert list((wmedia / "images" / "test").glob("horizon_curves_*.png"))
+    assert list((wmedia / "images" / "test").glob("reliability_diagram_*.png"))
     assert len(list((wmedia / "videos" / "test_long").glob("rollout_*.gif"))) == 2
     assert list((wmedia / "table" / "data").glob("class_statistics_*.table.json"))
     assert list((wmedia / "table" / "test").glob("horizon_curves_table_*.table.json"))

@@ -8,6 +8,9 @@
 * :mod:`.registry`: the one registry of metric metadata (:data:`METRICS`: name, class, kernel,
   direction, display scale, column label, table), read by the collection, the report, the
   horizon curves and the loggers.
+* The blur / object-disappearance / calibration diagnostics (registry table ``"extra"``,
+  occupancy only): :class:`ObjectRecall`, :class:`ObjectPrecision`, :class:`BlurShare`,
+  :class:`CertainEntropy`, :class:`SoftIoU`, :class:`CalibrationError`.
 * :mod:`.functional`: the per-grid functions (exact vectorised L1 distance transform, IS, AP, ...).
 
 Category thresholds ``(low, high)``: free ``p < low``, unknown ``low <= p < high``, occupied
@@ -16,6 +19,8 @@ Category thresholds ``(low, high)``: free ``p < low``, unknown ``low <= p < high
 """
 
 from ogm_lightning.metrics._checks import DEFAULT_THRESHOLDS, PUBLIC_CODE_THRESHOLDS
+from ogm_lightning.metrics.blur import BlurShare, CertainEntropy
+from ogm_lightning.metrics.calibration import CalibrationError
 from ogm_lightning.metrics.collection import (
     OGMMetricCollection,
     build_metric_collection,
@@ -29,6 +34,7 @@ from ogm_lightning.metrics.functional import (
     l1_distance_transform,
     mse,
 )
+from ogm_lightning.metrics.functional_objects import kept_objects
 from ogm_lightning.metrics.grid_metrics import (
     MSE,
     Accuracy,
@@ -36,6 +42,12 @@ from ogm_lightning.metrics.grid_metrics import (
     ImageSimilarity,
     SequenceStatMetric,
     mean_std,
+)
+from ogm_lightning.metrics.objects import (
+    DYNAMIC_CLASSES,
+    OCCUPIED_CLASS,
+    ObjectPrecision,
+    ObjectRecall,
 )
 from ogm_lightning.metrics.registry import (
     HIGHER_IS_BETTER,
@@ -48,28 +60,38 @@ from ogm_lightning.metrics.registry import (
     metric_names,
     register_metric,
 )
+from ogm_lightning.metrics.soft_iou import SoftIoU
 
 __all__ = [
     "DEFAULT_THRESHOLDS",
+    "DYNAMIC_CLASSES",
     "HIGHER_IS_BETTER",
     "METRICS",
     "METRIC_NAMES",
     "METRIC_TABLES",
     "MSE",
+    "OCCUPIED_CLASS",
     "PUBLIC_CODE_THRESHOLDS",
     "Accuracy",
     "AveragePrecision",
+    "BlurShare",
+    "CalibrationError",
+    "CertainEntropy",
     "ImageSimilarity",
     "KernelOptions",
     "MetricInfo",
     "OGMMetricCollection",
+    "ObjectPrecision",
+    "ObjectRecall",
     "SequenceStatMetric",
+    "SoftIoU",
     "accuracy",
     "average_precision_exact",
     "build_metric_collection",
     "categorize",
     "flatten_result",
     "image_similarity",
+    "kept_objects",
     "l1_distance_transform",
     "mean_std",
     "metric_info",

@@ -129,6 +129,45 @@ def dilate(mask: Tensor, tolerance: int) -> Tensor:
     return out
 
 
+def kept_objects(
+    gt_masks: Tensor,
+    pred_occupied: Tensor,
+    *,
+    tolerance: int,
+    min_fraction: float,
+    backend: Backend = "auto",
+) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+    """The ground-truth objects of every grid and class, and whether the prediction keeps each.
+
+    An object is a connected component (8-connectivity) of a class mask. It is *kept* when at
+    least ``min_fraction`` of its cells have a predicted occupied cell within ``tolerance`` cells
+    (Chebyshev), i.e. when ``hits >= min_fraction * size`` on the dilated prediction. The one
+    definition behind object recall and the kept / lost outlines of the prediction grid.
+
+    Args:
+        gt_masks: ``(N, K, H, W)`` bool, one mask per class.
+        pred_occupied: ``(N, H, W)`` bool, predicted occupied cells.
+        tolerance: dilation radius in cells, >= 0.
+        min_fraction: share of an object's cells that must be covered, in (0, 1].
+        backend: connected-components backend (:func:`label_components`).
+
+    Returns:
+        ``(labels, size, kept, grid)``: ``labels`` ``(N, K, H, W)`` int64, 0 on the background
+        and ``i`` on the cells of object ``i`` (``1..n``); then per object (index ``i - 1``,
+        each ``(n,)``) its cells (int64), whether it is kept (bool) and its flat grid-and-class
+        index ``g * K + k`` (int64).
+    """
+    n, k, h, w = gt_masks.shape
+    covered = dilate(pred_occupied, tolerance)
+    flat_masks = gt_masks.reshape(n * k, h, w)
+    labels, n_comp = label_components(flat_masks, backend)
+    hit = flat_masks & covered.repeat_interleave(k, dim=0)
+    size, hits, grid = component_table(labels, n_comp, hit)
+    # The tiny slack keeps e.g. 2 of 4 cells at min_fraction 0.5 kept despite float rounding.
+    kept = hits.to(_F64) >= min_fraction * size.to(_F64) - 1e-9
+    return labels.reshape(n, k, h, w), size, kept, grid
+
+
 def object_recall_counts(
     gt_masks: Tensor,
     pred_occupied: Tensor,
@@ -140,9 +179,7 @@ def object_recall_counts(
 ) -> Tensor:
     """Ground-truth objects and kept objects per grid, class and size bucket.
 
-    An object is a connected component (8-connectivity) of a class mask. It is *kept* when at
-    least ``min_fraction`` of its cells have a predicted occupied cell within ``tolerance`` cells
-    (Chebyshev), i.e. when ``hits >= min_fraction * size`` on the dilated prediction.
+    Objects and *kept* as in :func:`kept_objects`.
 
     Args:
         gt_masks: ``(N, K, H, W)`` bool, one mask per class.
@@ -156,17 +193,13 @@ def object_recall_counts(
     Returns:
         ``(N, K, len(size_edges) + 1, 2)`` float64: ``[kept objects, objects]``.
     """
-    n, k, h, w = gt_masks.shape
+    n, k = gt_masks.shape[:2]
     n_b = len(size_edges) + 1
-    covered = dilate(pred_occupied, tolerance)
-    flat_masks = gt_masks.reshape(n * k, h, w)
-    labels, n_comp = label_components(flat_masks, backend)
-    hit = flat_masks & covered.repeat_interleave(k, dim=0)
-    size, hits, grid = component_table(labels, n_comp, hit)
+    _, size, kept, grid = kept_objects(
+        gt_masks, pred_occupied, tolerance=tolerance, min_fraction=min_fraction, backend=backend
+    )
     edges = torch.tensor(size_edges, dtype=size.dtype, device=size.device)
     bucket = torch.bucketize(size, edges)  # size <= edges[j] -> j
-    # The tiny slack keeps e.g. 2 of 4 cells at min_fraction 0.5 kept despite float rounding.
-    kept = hits.to(_F64) >= min_fraction * size.to(_F64) - 1e-9
     key = grid * n_b + bucket  # grid runs over N*K (grid-major, class-minor)
     total = torch.bincount(key, minlength=n * k * n_b).to(_F64)
     kept_n = torch.bincount(key, weights=kept.to(_F64), minlength=n * k * n_b)

@@ -31,6 +31,7 @@ from ogm_lightning.metrics._stats import StatKernel
 from ogm_lightning.metrics.functional_objects import (
     Backend,
     check_backend,
+    kept_objects,
     object_precision_counts,
     object_recall_counts,
 )
@@ -115,8 +116,11 @@ class ObjectRecallStats(StatKernel):
         self.size = 2 * len(self.classes) * self.n_buckets
         self.group_labels = (*self.classes, *size_bucket_labels(self.size_edges))
 
-    def grid_stats(self, preds: Tensor, target: Tensor, semantics: Tensor | None = None) -> Tensor:
-        lead, (h, w) = preds.shape[:-2], preds.shape[-2:]
+    def _masks(
+        self, preds: Tensor, target: Tensor, semantics: Tensor | None
+    ) -> tuple[Tensor, Tensor]:
+        """``(N, K, H, W)`` ground-truth class masks and ``(N, H, W)`` predicted occupied cells."""
+        h, w = preds.shape[-2:]
         k = len(self.classes)
         if self.semantic:
             if semantics is None:
@@ -128,7 +132,11 @@ class ObjectRecallStats(StatKernel):
             masks = semantics.reshape(-1, k, h, w) >= 0.5
         else:
             masks = target.reshape(-1, 1, h, w) >= self.thresholds[1]
-        pred_occ = preds.reshape(-1, h, w) >= self.thresholds[1]
+        return masks, preds.reshape(-1, h, w) >= self.thresholds[1]
+
+    def grid_stats(self, preds: Tensor, target: Tensor, semantics: Tensor | None = None) -> Tensor:
+        lead = preds.shape[:-2]
+        masks, pred_occ = self._masks(preds, target, semantics)
         counts = object_recall_counts(
             masks,
             pred_occ,
@@ -138,6 +146,31 @@ class ObjectRecallStats(StatKernel):
             backend=self.backend,
         )
         return counts.reshape(*lead, self.size)
+
+    def objects(
+        self, preds: Tensor, target: Tensor, semantics: Tensor | None = None
+    ) -> tuple[Tensor, Tensor]:
+        """Every ground-truth object and whether it is kept, for drawing (same rule as the
+        recall: :func:`~ogm_lightning.metrics.functional_objects.kept_objects`).
+
+        Args: as :meth:`grid_stats` (``(..., H, W)`` occupancy, ``(..., K, H, W)`` semantics).
+
+        Returns:
+            ``(labels, kept)``: ``labels`` ``(..., K, H, W)`` int64 (0 background, ``i`` the
+            cells of object ``i``), ``kept`` ``(n + 1,)`` bool with ``kept[i]`` for object ``i``
+            (``kept[0]``, the background, is False).
+        """
+        lead, (h, w) = preds.shape[:-2], preds.shape[-2:]
+        masks, pred_occ = self._masks(preds, target, semantics)
+        labels, _, kept, _ = kept_objects(
+            masks,
+            pred_occ,
+            tolerance=self.tolerance,
+            min_fraction=self.min_fraction,
+            backend=self.backend,
+        )
+        flags = torch.cat((kept.new_zeros(1), kept))
+        return labels.reshape(*lead, len(self.classes), h, w), flags
 
     def _split(self, stats: Tensor) -> Tensor:
         return stats.reshape(*stats.shape[:-1], len(self.classes), self.n_buckets, 2)
