@@ -335,6 +335,12 @@ class OGMTask(L.LightningModule):
         self.test_report = table
         for key, value in {**table.headline(), **group_headline(rows)}.items():
             self.log(f"test/{key}", value, sync_dist=False)
+        # the first table reaches the loggers through the CLI; the extra one from here
+        extra = table.extra
+        if extra is not None and self._trainer is not None:
+            for lg in self.loggers:
+                if hasattr(lg, "log_table"):
+                    lg.log_table(key="test/table_extra", columns=extra.columns(), data=extra.rows())
 
     # ------------------------------------------------------------------ predict
     def predict_step(self, batch: tuple[Tensor, Tensor], batch_idx: int) -> dict[str, Tensor]:

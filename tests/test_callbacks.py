@@ -337,6 +337,7 @@ def test_fit_and_test_with_every_callback_wandb_offline(
     assert list((wmedia / "images" / "fit_end").glob("horizon_curves_*.png"))
     assert list((wmedia / "images" / "test").glob("horizon_curves_*.png"))
     assert list((wmedia / "images" / "test").glob("reliability_diagram_*.png"))
+    assert list((wmedia / "table" / "test").glob("table_extra_*.table.json"))
     assert len(list((wmedia / "videos" / "test_long").glob("rollout_*.gif"))) == 2
     assert list((wmedia / "table" / "data").glob("class_statistics_*.table.json"))
     assert list((wmedia / "table" / "test").glob("horizon_curves_table_*.table.json"))

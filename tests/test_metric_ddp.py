@@ -17,6 +17,7 @@ from ogm_lightning.metrics import (
     AveragePrecision,
     ImageSimilarity,
     build_metric_collection,
+    metric_names,
 )
 
 CHANNELS = ["occupancy", "pedestrian"]
@@ -30,7 +31,10 @@ def make_data(seed: int = 0):
     ped[2] = 0.0  # one sequence without pedestrians: AP skips it on whichever rank holds it
     target = torch.cat((occ, ped), dim=2)
     preds = (0.5 * target + 0.5 * torch.rand(b, t, 2, h, w, generator=g)).clamp(0, 1)
-    return preds, target
+    # semantic GT of the object metrics (vehicle, pedestrian, cyclist); no cyclist anywhere
+    vehicle = ((occ == 1) & (torch.rand(b, t, 1, h, w, generator=g) < 0.5)).float()
+    sem = torch.cat((vehicle, ped, torch.zeros_like(ped)), dim=2)
+    return preds, target, sem
 
 
 def build_all():
@@ -41,13 +45,19 @@ def build_all():
         "ap_binned": AveragePrecision(50),
         "ap_exact": AveragePrecision(None),
         "collection": build_metric_collection(CHANNELS, horizons=(1, 3)),
+        # every registered metric: object recall with semantics, groups, reliability bins
+        "collection_all": build_metric_collection(
+            CHANNELS, horizons=(1, 3), metrics=metric_names(None)
+        ),
     }
 
 
-def run(metrics, preds, target):
+def run(metrics, preds, target, sem):
     for name, metric in metrics.items():
         if name == "collection":
             metric.update(preds, target)
+        elif name == "collection_all":
+            metric.update(preds, target, sem)
         else:
             metric.update(preds[:, :, 0], target[:, :, 0])
     return {name: metric.compute() for name, metric in metrics.items()}
@@ -60,10 +70,10 @@ def _worker(rank: int, world: int, port: int, out: str) -> None:
         "gloo", init_method=f"tcp://127.0.0.1:{port}", rank=rank, world_size=world
     )
     try:
-        preds, target = make_data()
+        preds, target, sem = make_data()
         # Uneven halves (3 + 2 sequences) also exercise the padding of the exact-AP list state.
         part = slice(0, 3) if rank == 0 else slice(3, None)
-        result = run(build_all(), preds[part], target[part])
+        result = run(build_all(), preds[part], target[part], sem[part])
         if rank == 0:
             torch.save(result, out)
     finally:
@@ -82,4 +92,4 @@ def test_two_processes_equal_one(tmp_path: Path) -> None:
     mp.spawn(_worker, args=(2, _free_port(), str(out)), nprocs=2, join=True)
     ddp = torch.load(out, weights_only=False)
     single = run(build_all(), *make_data())
-    torch.testing.assert_close(ddp, single, rtol=1e-9, atol=1e-12)
+    torch.testing.assert_close(ddp, single, rtol=1e-9, atol=1e-12, equal_nan=True)
