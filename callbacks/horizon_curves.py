@@ -166,6 +166,7 @@ class HorizonCurves(Callback):
                 horizons=[future],
                 metrics=self.metrics or list(metric_names("study")),
                 ap_thresholds=ap_bins,
+                kernel_options={"object_classes": ("occupied",)},  # no task to ask for classes
                 sync_on_compute=False,
             ).to(pl_module.device)
 

@@ -36,7 +36,9 @@ class OGMTask(L.LightningModule):
 
     Batches are ``(input, target)`` from :class:`~ogm_lightning.data.OGMDataModule`:
     ``input (B, T, C_in, H, W)``, ``target (B, T, C_target, H, W)``, float in [0, 1], where the
-    target channels are the heads' channels in order. The model predicts frames ``1 … T − 1``.
+    target channels are the heads' channels in order; test batches may add a third tensor
+    ``eval (B, T, K, H, W)``, the data module's evaluation-only channels
+    (``data.eval_channels``), which only the test metrics read. The model predicts frames ``1 … T − 1``.
 
     Args:
         backbone: the predictor (see :class:`BackboneConfig`).
