@@ -199,3 +199,55 @@ def test_from_a_real_collection(tmp_path: Path) -> None:
     curves = list(csv.DictReader(io.StringIO(path.read_text())))
     assert len(curves) == 4 * 3 and curves[0]["step"] == "1" and curves[0]["run"] == "perfect"
     assert curves_csv(result).splitlines()[1].startswith(",occupancy,mse,1,")
+
+
+def _with_extra(run: str, recall: float, blur: float) -> dict:
+    result = result_for(run)
+    for h in (5, 15):
+        for m, mean, n in (("object_recall", recall, 1200.0), ("blur", blur, 1405.0)):
+            result["horizons"][(h, "occupancy", m)] = {
+                "mean": torch.tensor(mean, dtype=torch.float64),
+                "std": torch.tensor(0.1, dtype=torch.float64),
+                "value": torch.tensor(mean, dtype=torch.float64),
+                "n": torch.tensor(n, dtype=torch.float64),
+            }
+    return result
+
+
+def test_extra_table_is_printed_written_read_and_joined(tmp_path: Path) -> None:
+    from ogm_lightning.report import EXTRA_TITLE, build_tables
+
+    table = build_tables({"l1": _with_extra("l1", 0.8, 0.2)})
+    assert table.metrics == ("mse", "is", "ap", "accuracy")
+    assert table.extra is not None and table.extra.metrics == ("object_recall", "blur")
+    # object recall is undefined for sequences without objects: its n is shown next to it
+    assert table.extra.header()[2:] == ["Run", "Obj. recall (%) ↑", "n", "Blur (%) ↓"]
+    assert table.extra.cells()[0][3:] == ["80.0 ± 10.0", "1200", "20.0 ± 10.0"]
+    assert "l1/T15/occupancy/object_recall" in table.headline()
+    buf = io.StringIO()
+    print_table(table, file=buf)
+    text = buf.getvalue()
+    assert text.index("Accuracy ↑") < text.index(EXTRA_TITLE) < text.index("Obj. recall")
+    assert str(table).count("mean ± std over sequences") == 2
+    paths = write_table(table, tmp_path / "l1" / "tables")
+    assert [p.name for p in paths] == [
+        "metrics.csv",
+        "metrics.md",
+        "metrics_extra.csv",
+        "metrics_extra.md",
+    ]
+    back = read_table(tmp_path / "l1")
+    assert back.extra is not None and back.extra.rows() == table.extra.rows()
+    write_table(build_tables({"ssim": _with_extra("ssim", 0.6, 0.3)}), tmp_path / "ssim")
+    cmp = join_reports([tmp_path / "l1", tmp_path / "ssim"], out_dir=tmp_path / "cmp")
+    row = next(r for r in cmp.extra.entries if r.run == "ssim" and r.horizon == 5)
+    assert row.change["object_recall"] == pytest.approx(-25.0)
+    assert row.change["blur"] == pytest.approx(50.0)
+    assert (tmp_path / "cmp" / "comparison_extra.md").is_file()
+    # a metric subset goes to whichever table holds it
+    sub = join_reports([tmp_path / "l1", tmp_path / "ssim"], metrics=["mse", "blur"])
+    assert sub.metrics == ("mse",) and sub.extra.metrics == ("blur",)
+    only = join_reports([tmp_path / "l1", tmp_path / "ssim"], metrics=["blur"])
+    assert only.metrics == ("blur",) and only.extra is None
+    with pytest.raises(ConfigError, match="unknown metric"):
+        join_reports([tmp_path / "l1"], metrics=["nope"])
