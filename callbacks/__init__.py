@@ -6,6 +6,7 @@ Each is configured in YAML by ``class_path`` (see ``configs/trainer/callbacks.ya
 * :class:`SemanticMaps`: the same layout for the semantic channels as one RGB map.
 * :class:`RolloutVideo`: GIF of ground truth beside prediction over the long-test rollout.
 * :class:`HorizonCurves`: every metric against the prediction step, plot + CSV.
+* :class:`ReliabilityDiagram`: the calibration of the occupancy probability at test end.
 * :class:`ClassStatistics`: the data set's class table, once.
 * :class:`PredictionWriter`: ``predict`` streams its predictions into ``<run_dir>/predictions/``.
 * :class:`OGMSaveConfigCallback` / :func:`push_config`: the resolved CLI config into ``wandb.config``.
@@ -18,6 +19,7 @@ from ogm_lightning.callbacks.class_statistics import ClassStatistics
 from ogm_lightning.callbacks.horizon_curves import HorizonCurves
 from ogm_lightning.callbacks.prediction_grid import PredictionGrid
 from ogm_lightning.callbacks.prediction_writer import PredictionWriter
+from ogm_lightning.callbacks.reliability_diagram import ReliabilityDiagram
 from ogm_lightning.callbacks.rollout_video import RolloutVideo
 from ogm_lightning.callbacks.semantic_maps import SemanticMaps
 from ogm_lightning.callbacks.wandb_config import OGMSaveConfigCallback, push_config, resolved_config
@@ -28,6 +30,7 @@ __all__ = [
     "OGMSaveConfigCallback",
     "PredictionGrid",
     "PredictionWriter",
+    "ReliabilityDiagram",
     "RolloutVideo",
     "SemanticMaps",
     "push_config",

@@ -3,10 +3,11 @@
 # --config trainer/callbacks puts it back after such a config. The rich progress bar is added by the
 # CLI unless --trainer.enable_progress_bar=false; the task logs the learning rate itself.
 # Files land in <run_dir>/media/... and <run_dir>/tables/...; a W&B or TensorBoard logger also
-# receives them. Rendering: ogm_lightning/viz.py.
+# receives them. Rendering: ogm_lightning/viz/.
 trainer:
   callbacks:
-    # inputs, then GT and prediction for future steps 1, 3, 6, ... (and the last), every epoch
+    # inputs, then GT and prediction for future steps 1, 3, 6, ... (and the last), every epoch;
+    # GT objects outlined on the prediction: green kept, red lost (the object-recall rule)
     - class_path: ogm_lightning.callbacks.PredictionGrid
       init_args:
         every_n_epochs: 1
@@ -15,6 +16,7 @@ trainer:
         seed: 0
         channel: occupancy
         every: 3
+        objects: true
     # the same layout as one RGB semantic map; `skip` keeps this list usable for occupancy-only
     # heads (set on_missing: error to insist on semantic heads)
     - class_path: ogm_lightning.callbacks.SemanticMaps
@@ -41,5 +43,7 @@ trainer:
         at_test_end: true
         max_sequences: 32  # fit-end evaluation: at most this many long-test sequences
         seed: 0
+    # calibration of the occupancy probability (the ECE's bins) at test end
+    - class_path: ogm_lightning.callbacks.ReliabilityDiagram
     # the data set's class table, once
     - class_path: ogm_lightning.callbacks.ClassStatistics
