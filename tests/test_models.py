@@ -262,3 +262,26 @@ def test_benchmark_plain_port_computes_the_same_model():
     with torch.no_grad():
         # mask_prob 0: ground truth inside the context, predictions after it, as ours by default
         torch.testing.assert_close(plain(frames, 3, 0.0), ours(frames, 3), rtol=1e-5, atol=1e-6)
+
+
+def test_backbone_compile_parses_through_the_cli_and_reaches_the_model():
+    import contextlib
+    import io
+
+    import yaml
+
+    from ogm_lightning.cli import run_cli
+    from ogm_lightning.models import BackboneConfig, build_network
+
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf), pytest.raises(SystemExit):
+        run_cli(["fit", "--run_dir=r", "--print_config", "--model.backbone.compile", "true"])
+    assert yaml.safe_load(buf.getvalue())["model"]["backbone"]["compile"] is True
+    assert BackboneConfig().compile is False
+    net = build_network(
+        BackboneConfig(num_hidden=[4], patch_size=2, compile=True),
+        ["occupancy"],
+        ["occupancy"],
+        [HeadSpec(1)],
+    )
+    assert net.compiled is True

@@ -33,6 +33,9 @@ class BackboneConfig:
         filter_size: odd kernel size of the recurrent convolutions.
         patch_size: frames are folded into patches of this side before the first layer.
         layer_norm: normalise the cells' convolutions.
+        compile: compile each cell with ``torch.compile`` (the same maths and parameter names;
+            the first steps pay the compilation, tens of seconds on a CPU). Ignored by
+            ``persistence``.
     """
 
     name: str = "predrnnpp"
@@ -40,6 +43,7 @@ class BackboneConfig:
     filter_size: int = 3
     patch_size: int = 4
     layer_norm: bool = False
+    compile: bool = False
 
 
 def build_network(
@@ -78,4 +82,5 @@ def build_network(
         layer_norm=backbone.layer_norm,
         heads=list(heads),
         feedback=[targets.index(c) for c in input_channels],
+        compile=backbone.compile,
     )
