@@ -9,6 +9,8 @@ from __future__ import annotations
 import torch
 from torch import Tensor, nn
 
+from ogm_lightning.models.cell_fused import CausalLSTMFunction
+
 
 def _conv(c_in: int, c_out: int, k: int) -> nn.Conv2d:
     return nn.Conv2d(c_in, c_out, k, padding=k // 2)
@@ -30,6 +32,9 @@ class CausalLSTMCell(nn.Module):
         filter_size: odd kernel size of the state convolutions.
         layer_norm: normalise every convolution output (GroupNorm over C, H, W).
         forget_bias: added inside both forget gates (1.0 in the reference).
+        fused: run the step as one autograd node with a hand-written backward (the same maths,
+            faster; used without layer norm, outside autocast and ``torch.compile``, where the
+            plain step runs instead).
 
     ``forward(x, h, c, m)`` with ``x: (B, in_channels, H, W)``, ``h, c: (B, hidden, H, W)``,
     ``m: (B, memory_in, H, W)`` returns ``(h', c', m')`` each ``(B, hidden, H, W)``.
@@ -43,9 +48,12 @@ class CausalLSTMCell(nn.Module):
         filter_size: int = 5,
         layer_norm: bool = False,
         forget_bias: float = 1.0,
+        fused: bool = True,
     ) -> None:
         super().__init__()
         self.hidden = hidden
+        self.layer_norm = layer_norm
+        self.fused = fused
         self.forget_bias = forget_bias
         k = filter_size
         self.conv_x = _conv(in_channels, 7 * hidden, k)
@@ -63,6 +71,34 @@ class CausalLSTMCell(nn.Module):
         self.norm_om = _norm(hidden, layer_norm)
 
     def forward(self, x: Tensor, h: Tensor, c: Tensor, m: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+        if self.fused and self._can_fuse(x):
+            return self.forward_fused(x, h, c, m)
+        return self.forward_plain(x, h, c, m)
+
+    def _can_fuse(self, x: Tensor) -> bool:
+        # the fused node runs the plain maths in one dtype, outside autocast and torch.compile
+        return (
+            not self.layer_norm
+            and not torch.is_autocast_enabled(x.device.type)
+            and not torch.compiler.is_compiling()
+        )
+
+    def forward_fused(
+        self, x: Tensor, h: Tensor, c: Tensor, m: Tensor
+    ) -> tuple[Tensor, Tensor, Tensor]:
+        """The same step as :meth:`forward_plain` as one autograd node with a hand-written
+        backward (:class:`~ogm_lightning.models.cell_fused.CausalLSTMFunction`); no layer norm."""
+        convs = (
+            self.conv_x, self.conv_h, self.conv_c, self.conv_m,
+            self.conv_c2m, self.conv_om, self.conv_cell,
+        )  # fmt: skip
+        params = [t for conv in convs for t in (conv.weight, conv.bias)]
+        return CausalLSTMFunction.apply(x, h, c, m, *params, self.forget_bias)
+
+    def forward_plain(
+        self, x: Tensor, h: Tensor, c: Tensor, m: Tensor
+    ) -> tuple[Tensor, Tensor, Tensor]:
+        """The step as written in the reference, left to autograd."""
         i_x, g_x, f_x, o_x, i_x2, g_x2, f_x2 = torch.chunk(self.norm_x(self.conv_x(x)), 7, dim=1)
         i_h, g_h, f_h, o_h = torch.chunk(self.norm_h(self.conv_h(h)), 4, dim=1)
         i_c, g_c, f_c = torch.chunk(self.norm_c(self.conv_c(c)), 3, dim=1)
