@@ -6,7 +6,8 @@ comparison is a ratio of functions timed side by side in one run: interleaved, s
 medians. Sections (``--only`` picks some):
 
 - ``model``: PredRNN++ training step (forward, backward, Adam) at the default, study and issue
-  configurations, beside the plain port (benchmarks/plain_predrnnpp.py): seq/s, peak RSS, FLOPs
+  configurations, beside the same model with the plain (autograd) cell step and the plain port
+  (benchmarks/plain_predrnnpp.py): seq/s, peak RSS, FLOPs
   (counted analytically from the convolutions) and FLOP/s against a float32 matmul timed here;
 - ``losses``: the default step with each loss against the step with L1;
 - ``rollout``: inference 5 -> 15 frames at batch 1 and 32;
@@ -153,23 +154,28 @@ def bench_model(q: bool, peak: float) -> list[dict[str, object]]:
         "w8 4L b16": ([8] * 4, 5, 16),
     }
     grid = GRID
-    if q:  # a quarter of the cells, a quarter of the batch: ~1/16 of the work
+    if q:  # 1/16 of the cells, a quarter of the batch: ~1/64 of the work
         configs = {
             k: (h, f, max(1, b // 4)) for k, (h, f, b) in configs.items() if "study" not in k
         }
-        grid = 64
+        grid = 32
     rows = []
     for name, (hidden, k, batch) in configs.items():
         torch.manual_seed(0)
         ours = make_step(PredRNNpp(1, 1, hidden, k, 4), batch, 10, grid)
+        unfused = PredRNNpp(1, 1, hidden, k, 4)
+        for cell in unfused.cells:  # the same model, each step left to autograd
+            cell.fused = False
         plain = make_step(PlainPredRNNpp(hidden, k, 4), batch, 10, grid)
-        t = interleaved({"ours": ours, "plain": plain}, 1 if q else 3)
+        steps = {"ours": ours, "unfused": make_step(unfused, batch, 10, grid), "plain": plain}
+        t = interleaved(steps, 1 if q else 3)
         flops = step_flops(hidden, k, 4, batch, 10, grid)
         rows.append(
             {
                 "config": name + (f" grid {grid}" if q else ""),
                 "GFLOP/step": flops / 1e9,
                 "ours seq/s": batch / t["ours"],
+                "unfused seq/s": batch / t["unfused"],
                 "plain seq/s": batch / t["plain"],
                 "ours/plain speed": t["plain"] / t["ours"],
                 "% matmul peak": 100 * flops / t["ours"] / peak,
@@ -194,7 +200,7 @@ def bench_model(q: bool, peak: float) -> list[dict[str, object]]:
 
 
 def bench_losses(q: bool) -> list[dict[str, object]]:
-    batch, grid = (4, 64) if q else (16, GRID)
+    batch, grid = (2, 64) if q else (16, GRID)
     losses = {
         "l1": build_loss("l1"),
         "ssim w9": build_loss("ssim", window_size=9),
@@ -217,7 +223,7 @@ def bench_rollout(q: bool) -> list[dict[str, object]]:
     torch.manual_seed(0)
     model = PredRNNpp(1, 1, [16, 16], 3, 4).eval()
     rows = []
-    for batch in (1, 8) if q else (1, 32):
+    for batch in (1, 4) if q else (1, 32):
         x = torch.rand(batch, 20, 1, GRID, GRID)
 
         def run(x: torch.Tensor = x) -> None:
@@ -281,7 +287,6 @@ def bench_data(q: bool, consumption: float) -> list[dict[str, object]]:
 def bench_scaling(q: bool) -> list[dict[str, object]]:
     torch.manual_seed(0)
     model = PredRNNpp(1, 1, [16, 16], 3, 4)
-    batch = 2 if q else 4
     batch = 1 if q else 4
     cases = {f"grid {g}, T 10": (g, 10) for g in ((32, 64, 128) if q else (64, 128, 256))}
     cases.update({f"grid 128, T {t}": (128, t) for t in ((10, 20) if q else (10, 20, 40))})
@@ -323,9 +328,10 @@ def main(argv: list[str] | None = None) -> None:
         elif sec == "metrics":
             rows = bench_metrics(q)
         elif sec == "data":
-            if consumption is None or q:  # the default model at batch 16 on 128x128 grids
-                step = make_step(PredRNNpp(1, 1, [16, 16], 3, 4), 16, 10, GRID)
-                consumption = 16 / interleaved({"s": step}, 1)["s"]
+            if consumption is None or q:  # the default model on 128x128 grids
+                b = 2 if q else 16
+                step = make_step(PredRNNpp(1, 1, [16, 16], 3, 4), b, 10, GRID)
+                consumption = b / interleaved({"s": step}, 1)["s"]
             rows = bench_data(q, float(consumption))
         else:
             rows = bench_scaling(q)
