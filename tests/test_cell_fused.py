@@ -5,8 +5,8 @@ from __future__ import annotations
 import pytest
 import torch
 
-from ogm_lightning.models import CausalLSTMCell
-from ogm_lightning.models.cell_fused import CausalLSTMFunction
+from ogm_lightning.models import GHU, CausalLSTMCell
+from ogm_lightning.models.cell_fused import CausalLSTMFunction, GHUFunction
 
 
 def _cell_and_inputs(dtype: torch.dtype, batch: int = 2, mixed: bool = True):
@@ -68,3 +68,25 @@ def test_the_cell_falls_back_to_the_plain_step_where_it_must() -> None:
     assert not normed._can_fuse(inputs[0])
     out = cell(*inputs)
     assert out[0].grad_fn is not None and "CausalLSTMFunction" in type(out[0].grad_fn).__name__
+
+
+def test_fused_ghu_passes_gradcheck_and_equals_the_plain_update() -> None:
+    torch.manual_seed(4)
+    ghu = GHU(3, filter_size=3).double()
+    for p in ghu.parameters():
+        p.data.uniform_(-0.6, 0.6)
+    x, z = (torch.randn(2, 3, 5, 6, dtype=torch.float64, requires_grad=True) for _ in range(2))
+    params = [t.detach().clone().requires_grad_() for t in ghu.parameters()]
+    assert [n for n, _ in ghu.named_parameters()] == [
+        "conv_x.weight", "conv_x.bias", "conv_z.weight", "conv_z.bias"
+    ]  # fmt: skip
+    assert torch.autograd.gradcheck(GHUFunction.apply, (x, z, *params), eps=1e-6, atol=1e-7)
+    plain, fused = ghu.forward_plain(x, z), ghu(x, z)
+    assert "GHUFunction" in type(fused.grad_fn).__name__
+    torch.testing.assert_close(fused, plain, rtol=1e-12, atol=1e-12)
+    w = torch.randn_like(plain)
+    wrt = [x, z, *ghu.parameters()]
+    for a, b in zip(
+        torch.autograd.grad((fused * w).sum(), wrt), torch.autograd.grad((plain * w).sum(), wrt)
+    ):
+        torch.testing.assert_close(a, b, rtol=1e-12, atol=1e-12)

@@ -135,3 +135,35 @@ class CausalLSTMFunction(torch.autograd.Function):
             dx, dh_in, dc_in, dm_in, dwx, dbx, dwh, dbh, dwc, dbc, dwm, dbm,
             dwc2m, dbc2m, dwom, dbom, dwcell, dbcell, None,
         )  # fmt: skip
+
+
+class GHUFunction(torch.autograd.Function):
+    """``(x, z, wx, bx, wz, bz) -> z'`` of :class:`~ogm_lightning.models.cells.GHU` (no layer
+    norm): ``p, u = chunk(conv_x(x) + conv_z(z))``, ``z' = σ(u) tanh(p) + (1 − σ(u)) z``; all
+    ``(B, C, H, W)``."""
+
+    @staticmethod
+    def forward(ctx, x, z, wx, bx, wz, bz):  # type: ignore[override]
+        pre = _conv(x, wx, bx).add_(_conv(z, wz, bz))
+        p, u = pre.chunk(2, 1)
+        tp = p.tanh_()
+        su = u.sigmoid_()
+        out = torch.rsub(su, 1).mul_(z).addcmul_(su, tp)
+        ctx.save_for_backward(x, z, wx, wz, pre)
+        return out
+
+    @staticmethod
+    @torch.autograd.function.once_differentiable
+    def backward(ctx, dout):  # type: ignore[override]
+        x, z, wx, wz, act = ctx.saved_tensors
+        need = ctx.needs_input_grad
+        n = z.shape[1]
+        tp, su = act[:, :n], act[:, n:]
+        dpre = torch.empty_like(act)
+        _tanh_grad(dout * su, tp, dpre[:, :n])
+        _sigmoid_grad(dout * (tp - z), su, dpre[:, n:])
+        dx, dwx, dbx = _conv_grad(dpre, x, wx, need[0])
+        dz, dwz, dbz = _conv_grad(dpre, z, wz, need[1])
+        if need[1]:
+            dz = dz.addcmul_(dout, torch.rsub(su, 1))
+        return dx, dz, dwx, dbx, dwz, dbz

@@ -9,11 +9,20 @@ from __future__ import annotations
 import torch
 from torch import Tensor, nn
 
-from ogm_lightning.models.cell_fused import CausalLSTMFunction
+from ogm_lightning.models.cell_fused import CausalLSTMFunction, GHUFunction
 
 
 def _conv(c_in: int, c_out: int, k: int) -> nn.Conv2d:
     return nn.Conv2d(c_in, c_out, k, padding=k // 2)
+
+
+def _can_fuse(layer_norm: bool, x: Tensor) -> bool:
+    # the fused nodes run the plain maths in one dtype, outside autocast and torch.compile
+    return (
+        not layer_norm
+        and not torch.is_autocast_enabled(x.device.type)
+        and not torch.compiler.is_compiling()
+    )
 
 
 def _norm(channels: int, enabled: bool) -> nn.Module:
@@ -76,12 +85,7 @@ class CausalLSTMCell(nn.Module):
         return self.forward_plain(x, h, c, m)
 
     def _can_fuse(self, x: Tensor) -> bool:
-        # the fused node runs the plain maths in one dtype, outside autocast and torch.compile
-        return (
-            not self.layer_norm
-            and not torch.is_autocast_enabled(x.device.type)
-            and not torch.compiler.is_compiling()
-        )
+        return _can_fuse(self.layer_norm, x)
 
     def forward_fused(
         self, x: Tensor, h: Tensor, c: Tensor, m: Tensor
@@ -125,16 +129,29 @@ class GHU(nn.Module):
     convolutions of the input ``x`` and the highway state ``z``.
 
     ``forward(x, z)`` with ``x, z: (B, channels, H, W)`` returns ``z': (B, channels, H, W)``.
+    ``fused``: as in :class:`CausalLSTMCell` (one autograd node, hand-written backward).
     """
 
-    def __init__(self, channels: int, filter_size: int = 5, layer_norm: bool = False) -> None:
+    def __init__(
+        self, channels: int, filter_size: int = 5, layer_norm: bool = False, fused: bool = True
+    ) -> None:
         super().__init__()
+        self.layer_norm = layer_norm
+        self.fused = fused
         self.conv_x = _conv(channels, 2 * channels, filter_size)
         self.conv_z = _conv(channels, 2 * channels, filter_size)
         self.norm_x = _norm(2 * channels, layer_norm)
         self.norm_z = _norm(2 * channels, layer_norm)
 
     def forward(self, x: Tensor, z: Tensor) -> Tensor:
+        if self.fused and _can_fuse(self.layer_norm, x):
+            return GHUFunction.apply(
+                x, z, self.conv_x.weight, self.conv_x.bias, self.conv_z.weight, self.conv_z.bias
+            )
+        return self.forward_plain(x, z)
+
+    def forward_plain(self, x: Tensor, z: Tensor) -> Tensor:
+        """The update as written in the reference, left to autograd."""
         p, u = torch.chunk(self.norm_x(self.conv_x(x)) + self.norm_z(self.conv_z(z)), 2, dim=1)
         u = torch.sigmoid(u)
         return u * torch.tanh(p) + (1 - u) * z
