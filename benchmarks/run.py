@@ -206,9 +206,9 @@ def bench_losses(q: bool) -> list[dict[str, object]]:
         "ssim w9": build_loss("ssim", window_size=9),
         "sinkhorn_l1 blur 1": build_loss("sinkhorn_l1", blur=1.0),
     }
+    losses["sinkhorn blur 0.01"] = build_loss("sinkhorn", blur=0.01)
     if not q:
         losses["ssim w9 compile"] = build_loss("ssim", window_size=9, compile=True)
-        losses["sinkhorn blur 0.01"] = build_loss("sinkhorn", blur=0.01)
     torch.manual_seed(0)
     model = PredRNNpp(1, 1, [16, 16], 3, 4)
     steps = {k: make_step(model, batch, 10, grid, v) for k, v in losses.items()}
@@ -308,7 +308,15 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--quick", action="store_true", help="small sizes, one repeat (~1 min)")
     ap.add_argument("--only", nargs="+", choices=SECTIONS, default=list(SECTIONS))
     ap.add_argument("--out", default=str(Path(__file__).resolve().parent / "results.json"))
+    ap.add_argument(
+        "--threads",
+        type=int,
+        default=None,
+        help="torch intra-op threads (default: torch's); 1 is steadier on a loaded machine",
+    )
     args = ap.parse_args(argv)
+    if args.threads is not None:
+        torch.set_num_threads(args.threads)
     q = args.quick
     info = machine()
     print("machine:", json.dumps(info))
