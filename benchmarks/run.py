@@ -146,7 +146,7 @@ def _fmt(v: object) -> str:
     return "" if v is None else str(v)
 
 
-def bench_model(q: bool, peak: float) -> list[dict[str, object]]:
+def bench_model(q: bool, peak: float, study: bool = True) -> list[dict[str, object]]:
     configs = {
         "default b16": ([16, 16], 3, 16),
         "study b16": ([64, 64, 64, 64], 5, 16),
@@ -154,6 +154,8 @@ def bench_model(q: bool, peak: float) -> list[dict[str, object]]:
         "w8 4L b16": ([8] * 4, 5, 16),
     }
     grid = GRID
+    if not study:
+        del configs["study b16"]
     if q:  # 1/16 of the cells, a quarter of the batch: ~1/64 of the work
         configs = {
             k: (h, f, max(1, b // 4)) for k, (h, f, b) in configs.items() if "study" not in k
@@ -314,6 +316,11 @@ def main(argv: list[str] | None = None) -> None:
         default=None,
         help="torch intra-op threads (default: torch's); 1 is steadier on a loaded machine",
     )
+    ap.add_argument(
+        "--skip-study",
+        action="store_true",
+        help="leave out the study model (width 64, 4 layers, batch 16: minutes per step on a CPU)",
+    )
     args = ap.parse_args(argv)
     if args.threads is not None:
         torch.set_num_threads(args.threads)
@@ -327,7 +334,7 @@ def main(argv: list[str] | None = None) -> None:
     for sec in args.only:
         t0 = time.perf_counter()
         if sec == "model":
-            rows = bench_model(q, peak)
+            rows = bench_model(q, peak, study=not args.skip_study)
             consumption = rows[0]["ours seq/s"]
         elif sec == "losses":
             rows = bench_losses(q)
