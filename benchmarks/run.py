@@ -166,8 +166,9 @@ def bench_model(q: bool, peak: float, study: bool = True) -> list[dict[str, obje
         torch.manual_seed(0)
         ours = make_step(PredRNNpp(1, 1, hidden, k, 4), batch, 10, grid)
         unfused = PredRNNpp(1, 1, hidden, k, 4)
-        for cell in unfused.cells:  # the same model, each step left to autograd
-            cell.fused = False
+        for cell in [*unfused.cells, unfused.ghu]:  # the same model, steps left to autograd
+            if cell is not None:
+                cell.fused = False
         plain = make_step(PlainPredRNNpp(hidden, k, 4), batch, 10, grid)
         steps = {"ours": ours, "unfused": make_step(unfused, batch, 10, grid), "plain": plain}
         t = interleaved(steps, 1 if q else 3)
