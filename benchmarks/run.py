@@ -6,7 +6,8 @@ comparison is a ratio of functions timed side by side in one run: interleaved, s
 medians. Sections (``--only`` picks some):
 
 - ``model``: PredRNN++ training step (forward, backward, Adam) at the default, study and issue
-  configurations, beside the plain port (benchmarks/plain_predrnnpp.py): seq/s, peak RSS, FLOPs
+  configurations, beside the same model with the plain (autograd) cell step and the plain port
+  (benchmarks/plain_predrnnpp.py): seq/s, peak RSS, FLOPs
   (counted analytically from the convolutions) and FLOP/s against a float32 matmul timed here;
 - ``losses``: the default step with each loss against the step with L1;
 - ``rollout``: inference 5 -> 15 frames at batch 1 and 32;
@@ -145,7 +146,7 @@ def _fmt(v: object) -> str:
     return "" if v is None else str(v)
 
 
-def bench_model(q: bool, peak: float) -> list[dict[str, object]]:
+def bench_model(q: bool, peak: float, study: bool = True) -> list[dict[str, object]]:
     configs = {
         "default b16": ([16, 16], 3, 16),
         "study b16": ([64, 64, 64, 64], 5, 16),
@@ -153,23 +154,31 @@ def bench_model(q: bool, peak: float) -> list[dict[str, object]]:
         "w8 4L b16": ([8] * 4, 5, 16),
     }
     grid = GRID
-    if q:  # a quarter of the cells, a quarter of the batch: ~1/16 of the work
+    if not study:
+        del configs["study b16"]
+    if q:  # 1/16 of the cells, a quarter of the batch: ~1/64 of the work
         configs = {
             k: (h, f, max(1, b // 4)) for k, (h, f, b) in configs.items() if "study" not in k
         }
-        grid = 64
+        grid = 32
     rows = []
     for name, (hidden, k, batch) in configs.items():
         torch.manual_seed(0)
         ours = make_step(PredRNNpp(1, 1, hidden, k, 4), batch, 10, grid)
+        unfused = PredRNNpp(1, 1, hidden, k, 4)
+        for cell in [*unfused.cells, unfused.ghu]:  # the same model, steps left to autograd
+            if cell is not None:
+                cell.fused = False
         plain = make_step(PlainPredRNNpp(hidden, k, 4), batch, 10, grid)
-        t = interleaved({"ours": ours, "plain": plain}, 1 if q else 3)
+        steps = {"ours": ours, "unfused": make_step(unfused, batch, 10, grid), "plain": plain}
+        t = interleaved(steps, 1 if q else 3)
         flops = step_flops(hidden, k, 4, batch, 10, grid)
         rows.append(
             {
                 "config": name + (f" grid {grid}" if q else ""),
                 "GFLOP/step": flops / 1e9,
                 "ours seq/s": batch / t["ours"],
+                "unfused seq/s": batch / t["unfused"],
                 "plain seq/s": batch / t["plain"],
                 "ours/plain speed": t["plain"] / t["ours"],
                 "% matmul peak": 100 * flops / t["ours"] / peak,
@@ -194,15 +203,15 @@ def bench_model(q: bool, peak: float) -> list[dict[str, object]]:
 
 
 def bench_losses(q: bool) -> list[dict[str, object]]:
-    batch, grid = (4, 64) if q else (16, GRID)
+    batch, grid = (2, 64) if q else (16, GRID)
     losses = {
         "l1": build_loss("l1"),
         "ssim w9": build_loss("ssim", window_size=9),
         "sinkhorn_l1 blur 1": build_loss("sinkhorn_l1", blur=1.0),
     }
+    losses["sinkhorn blur 0.01"] = build_loss("sinkhorn", blur=0.01)
     if not q:
         losses["ssim w9 compile"] = build_loss("ssim", window_size=9, compile=True)
-        losses["sinkhorn blur 0.01"] = build_loss("sinkhorn", blur=0.01)
     torch.manual_seed(0)
     model = PredRNNpp(1, 1, [16, 16], 3, 4)
     steps = {k: make_step(model, batch, 10, grid, v) for k, v in losses.items()}
@@ -217,7 +226,7 @@ def bench_rollout(q: bool) -> list[dict[str, object]]:
     torch.manual_seed(0)
     model = PredRNNpp(1, 1, [16, 16], 3, 4).eval()
     rows = []
-    for batch in (1, 8) if q else (1, 32):
+    for batch in (1, 4) if q else (1, 32):
         x = torch.rand(batch, 20, 1, GRID, GRID)
 
         def run(x: torch.Tensor = x) -> None:
@@ -281,7 +290,6 @@ def bench_data(q: bool, consumption: float) -> list[dict[str, object]]:
 def bench_scaling(q: bool) -> list[dict[str, object]]:
     torch.manual_seed(0)
     model = PredRNNpp(1, 1, [16, 16], 3, 4)
-    batch = 2 if q else 4
     batch = 1 if q else 4
     cases = {f"grid {g}, T 10": (g, 10) for g in ((32, 64, 128) if q else (64, 128, 256))}
     cases.update({f"grid 128, T {t}": (128, t) for t in ((10, 20) if q else (10, 20, 40))})
@@ -303,7 +311,20 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--quick", action="store_true", help="small sizes, one repeat (~1 min)")
     ap.add_argument("--only", nargs="+", choices=SECTIONS, default=list(SECTIONS))
     ap.add_argument("--out", default=str(Path(__file__).resolve().parent / "results.json"))
+    ap.add_argument(
+        "--threads",
+        type=int,
+        default=None,
+        help="torch intra-op threads (default: torch's); 1 is steadier on a loaded machine",
+    )
+    ap.add_argument(
+        "--skip-study",
+        action="store_true",
+        help="leave out the study model (width 64, 4 layers, batch 16: minutes per step on a CPU)",
+    )
     args = ap.parse_args(argv)
+    if args.threads is not None:
+        torch.set_num_threads(args.threads)
     q = args.quick
     info = machine()
     print("machine:", json.dumps(info))
@@ -314,7 +335,7 @@ def main(argv: list[str] | None = None) -> None:
     for sec in args.only:
         t0 = time.perf_counter()
         if sec == "model":
-            rows = bench_model(q, peak)
+            rows = bench_model(q, peak, study=not args.skip_study)
             consumption = rows[0]["ours seq/s"]
         elif sec == "losses":
             rows = bench_losses(q)
@@ -323,9 +344,10 @@ def main(argv: list[str] | None = None) -> None:
         elif sec == "metrics":
             rows = bench_metrics(q)
         elif sec == "data":
-            if consumption is None or q:  # the default model at batch 16 on 128x128 grids
-                step = make_step(PredRNNpp(1, 1, [16, 16], 3, 4), 16, 10, GRID)
-                consumption = 16 / interleaved({"s": step}, 1)["s"]
+            if consumption is None or q:  # the default model on 128x128 grids
+                b = 2 if q else 16
+                step = make_step(PredRNNpp(1, 1, [16, 16], 3, 4), b, 10, GRID)
+                consumption = b / interleaved({"s": step}, 1)["s"]
             rows = bench_data(q, float(consumption))
         else:
             rows = bench_scaling(q)
