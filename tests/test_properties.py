@@ -2,10 +2,9 @@
 
 Grids: all zero, all one, a constant, a single occupied cell, exact 0/1 patterns and uniform
 noise, on small ``H, W`` in 8..16; options at their extremes (SSIM window 1 … the whole grid,
-Sinkhorn blur 1e-8 … 1e9). Properties: values and gradients are finite; values lie in their
+Sinkhorn blur 1e-8 … its maximum 10; above it a ConfigError). Properties: values and gradients are finite; values lie in their
 documented range and agree with a brute-force reference where one is cheap; NaN input is a
-clear error. Where today's code fails a property the single case is ``xfail(strict=True)`` with
-the reason (so fixing it turns the test red until the mark is removed).
+clear error (``ShapeError`` naming the NaN/inf counts); a blur above ``MAX_BLUR`` is a ConfigError.
 """
 
 from __future__ import annotations
@@ -20,6 +19,7 @@ from hypothesis import strategies as st
 
 from ogm_lightning.errors import ConfigError, OGMError, ShapeError
 from ogm_lightning.losses import COMPOSITE, LOSSES, build_loss
+from ogm_lightning.losses.sinkhorn import MAX_BLUR, sinkhorn_divergence_grid
 from ogm_lightning.metrics import MSE, Accuracy, AveragePrecision, ImageSimilarity
 
 SETTINGS = settings(
@@ -63,7 +63,7 @@ def _odd_windows(h: int, w: int) -> list[int]:
 
 
 @st.composite
-def loss_cases(draw, name: str, blurs=(1e-8, 1e-4, 1e-2, 1.0, 1e3, 1e9)):
+def loss_cases(draw, name: str, blurs=(1e-8, 1e-4, 1e-2, 1.0, 10.0)):
     """``(loss module, pred, target)`` for the loss ``name`` with options at their extremes."""
     shape, pred, target = draw(grids())
     h, w = shape[-2:]
@@ -112,7 +112,7 @@ def test_loss_values_and_gradients_are_finite(name):
 @pytest.mark.parametrize("name", [n for n in LOSS_NAMES if n != "bce"])
 def test_loss_of_a_grid_with_itself_is_zero(name):
     @SETTINGS
-    @given(case=loss_cases(name, blurs=(1e-4, 1.0, 1e3)))
+    @given(case=loss_cases(name, blurs=(1e-4, 1.0, 10.0)))
     def check(case):
         loss, pred, _ = case
         value = loss(pred, pred.clone())
@@ -155,37 +155,24 @@ def test_sinkhorn_stays_within_its_bounds(name):
     check()
 
 
-@pytest.mark.parametrize(
-    ("blur", "seed"),
-    [
-        pytest.param(
-            1e3,
-            1,
-            marks=pytest.mark.xfail(
-                strict=True,
-                reason="finding: with blur >~ 300 the float32 debiased Sinkhorn divergence "
-                "is dominated by cancellation and goes negative (-3e-4 here)",
-            ),
-        ),
-        pytest.param(
-            1e9,
-            1,
-            marks=pytest.mark.xfail(
-                strict=True,
-                reason="finding: with a huge blur the divergence is meaningless (4096 on 16x16 "
-                "binary grids, above the largest possible cost 1); blur has no upper bound check",
-            ),
-        ),
-        (1.0, 1),
-    ],
-)
-def test_sinkhorn_bounds_at_huge_blur(blur, seed):
-    g = torch.Generator().manual_seed(seed)
+@pytest.mark.parametrize("blur", [1e-6, 1.0, MAX_BLUR])
+def test_sinkhorn_bounds_up_to_the_largest_blur(blur):
+    g = torch.Generator().manual_seed(1)
     pred = (torch.rand(2, 2, 1, 16, 16, generator=g) > 0.5).float()
     target = (torch.rand(2, 2, 1, 16, 16, generator=g) > 0.5).float()
     s = float(build_loss("sinkhorn", blur=blur)(pred, target))
     assert math.isfinite(s)
     assert -1e-4 <= s <= 1.0, s
+
+
+@pytest.mark.parametrize("name", ["sinkhorn", "sinkhorn_l1"])
+@pytest.mark.parametrize("blur", [MAX_BLUR * 1.01, 1e3, 1e9])
+def test_sinkhorn_rejects_a_blur_above_the_maximum(name, blur):
+    # part-1 finding: blur 1e3 gave -3e-4 and blur 1e9 gave 4096 (above the max cost 1)
+    with pytest.raises(ConfigError, match=f"blur must be <= {MAX_BLUR:g}"):
+        build_loss(name, blur=blur)(torch.rand(1, 1, 1, 8, 8), torch.rand(1, 1, 1, 8, 8))
+    with pytest.raises(ConfigError, match="blur"):
+        sinkhorn_divergence_grid(torch.ones(1, 4, 4) / 16, torch.ones(1, 4, 4) / 16, blur=blur)
 
 
 @SETTINGS
@@ -205,29 +192,18 @@ def test_sinkhorn_rejects_non_positive_or_nan_blur(option):
         build_loss("sinkhorn", **option)
 
 
-def _nan_case(name):
-    """The NaN-input property for ``name``; today's losses fail it (see the xfail reasons)."""
-    reason = {
-        "bce": "finding: bce on NaN input raises torch's RuntimeError ('all elements of input "
-        "should be between 0 and 1'), not a ShapeError naming the NaN",
-    }.get(
-        name,
-        f"finding: loss {name!r} silently returns NaN for NaN input (the losses' check_pair "
-        "checks shapes and dtypes, not values)",
-    )
-    return pytest.param(name, marks=pytest.mark.xfail(strict=True, reason=reason))
-
-
-@pytest.mark.parametrize("name", [_nan_case(n) for n in LOSS_NAMES])
+@pytest.mark.parametrize("name", LOSS_NAMES)
 def test_loss_nan_input_is_a_clear_error(name):
-    # deterministic (not hypothesis): a failing property would be shrunk at length, and every
-    # loss fails it today
+    # deterministic (not hypothesis): a failing property would be shrunk at length
     loss = loss_for(name)
     for where in ("pred", "target"):
         g = torch.Generator().manual_seed(0)
         pred, target = torch.rand(2, 2, 1, 12, 12, generator=g), torch.rand(2, 2, 1, 12, 12)
         (pred if where == "pred" else target)[1, 0, 0, 5, 7] = float("nan")
-        with pytest.raises(OGMError, match="NaN"):
+        with pytest.raises(OGMError, match=rf"{where} must be finite, got 1 NaN and 0 inf"):
+            loss(pred, target)
+        (pred if where == "pred" else target)[1, 0, 0, 5, 7] = float("-inf")
+        with pytest.raises(OGMError, match=rf"{where} must be finite, got 0 NaN and 1 inf"):
             loss(pred, target)
 
 

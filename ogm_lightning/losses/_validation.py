@@ -36,7 +36,30 @@ def check_pair(pred: torch.Tensor, target: torch.Tensor, loss: str) -> tuple[int
         raise ShapeError(
             f"loss {loss!r}: pred {tuple(pred.shape)} and target {tuple(target.shape)} differ in shape"
         )
+    for label, t in (("pred", pred), ("target", target)):
+        check_finite(t, label, loss)
     return tuple(pred.shape)
+
+
+def check_finite(t: torch.Tensor, label: str, loss: str) -> None:
+    """Raise :class:`ShapeError` when ``t`` holds a NaN or an infinity.
+
+    Fast path: one sum of ``t`` (a NaN or an infinity makes it non-finite; a single reduction,
+    measured at < 2% of the cheapest loss, ``l1``, forward + backward, where
+    ``isfinite(t).all()`` cost ~45%). Only when the sum is not finite (also when finite values
+    overflow it) are the elements checked, and the counts and the first bad index computed. A NaN
+    reaching a loss would otherwise come back as a NaN loss (or, for ``bce``, torch's range
+    error), far from its cause.
+    """
+    d = t.detach()
+    if math.isfinite(float(d.sum())) or bool(torch.isfinite(d).all()):
+        return
+    nan, inf = int(torch.isnan(d).sum()), int(torch.isinf(d).sum())
+    first = tuple(int(i) for i in torch.nonzero(~torch.isfinite(d))[0])
+    raise ShapeError(
+        f"loss {loss!r}: {label} must be finite, got {nan} NaN and {inf} inf values "
+        f"(first at index {first} of shape {tuple(d.shape)})"
+    )
 
 
 def check_reduction(reduction: str, loss: str) -> str:

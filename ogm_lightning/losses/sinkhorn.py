@@ -82,6 +82,7 @@ __all__ = [
     "EMPTY_MASS",
     "EMPTY_MODES",
     "GEOMLOSS_MAX_CELLS",
+    "MAX_BLUR",
     "SinkhornL1Loss",
     "SinkhornLoss",
     "epsilon_schedule",
@@ -98,6 +99,12 @@ EMPTY_MASS = 1e-6
 
 EMPTY_MODES: tuple[str, ...] = ("uniform", "zero")
 BACKENDS: tuple[str, ...] = ("grid", "geomloss")
+
+MAX_BLUR = 10.0
+"""Largest accepted ``blur`` (in unit-square units, i.e. ``10 * W`` cells). Beyond a few grid widths
+the Gibbs kernel is flat over the grid, the divergence carries no shape information, and the float32
+debiased sum cancels: blur 1e3 gives -3e-4 and blur 1e9 gives 4096 on 16x16 binary grids, outside
+``[0, max cost <= 1]``. A larger blur is a :class:`~ogm_lightning.errors.ConfigError`."""
 
 GEOMLOSS_MAX_CELLS = 64 * 64
 """Largest grid the ``geomloss`` backend accepts: it builds dense ``(H W)^2`` cost matrices."""
@@ -240,7 +247,7 @@ def sinkhorn_divergence_grid(
     Args:
         a, b: ``(N, H, W)`` non-negative weights, each frame summing to 1 (not normalised here;
             see :func:`grid_to_measure`). Gradients flow to both.
-        blur: ``> 0``; ``eps = blur**2`` (a Gaussian blur of ``blur * W`` cells).
+        blur: in ``(0, MAX_BLUR]``; ``eps = blur**2`` (a Gaussian blur of ``blur * W`` cells).
         scaling: in (0, 1), ratio of successive blurs of the annealing.
         chunk_elements: size of the blocks of the log-sum-exp (memory/speed trade-off; by
             default small on CPU, large on GPU).
@@ -253,7 +260,7 @@ def sinkhorn_divergence_grid(
         raise ShapeError(
             f"sinkhorn_divergence_grid: a and b must both be (N, H, W), got {tuple(a.shape)} and {tuple(b.shape)}"
         )
-    blur = real_option(blur, "blur", "sinkhorn", low=0.0, low_open=True)
+    blur = real_option(blur, "blur", "sinkhorn", low=0.0, low_open=True, high=MAX_BLUR)
     scaling = real_option(
         scaling, "scaling", "sinkhorn", low=0.0, high=1.0, low_open=True, high_open=True
     )
@@ -346,7 +353,7 @@ def grid_to_measure(x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
 def _check_sinkhorn_options(
     blur: object, scaling: object, backend: object, empty: object, loss: str
 ) -> tuple[float, float, str, str]:
-    blur = real_option(blur, "blur", loss, low=0.0, low_open=True)
+    blur = real_option(blur, "blur", loss, low=0.0, low_open=True, high=MAX_BLUR)
     scaling = real_option(
         scaling, "scaling", loss, low=0.0, high=1.0, low_open=True, high_open=True
     )
@@ -398,7 +405,7 @@ def sinkhorn_loss(
     Args:
         pred, target: ``(B, T, C, H, W)``, values in [0, 1] (negative values count as 0); each
             ``(H, W)`` frame is normalised to unit mass (see the module docstring).
-        blur: ``> 0``, ``eps = blur**2``; ``blur * W`` cells. Default 0.01, the study's setting.
+        blur: in ``(0, MAX_BLUR]`` (10), ``eps = blur**2``; ``blur * W`` cells. Default 0.01, the study's setting.
         scaling: ε-scaling ratio in (0, 1), default 0.5 as geomloss.
         backend: ``"grid"`` (separable solver, any size, CPU/GPU) or ``"geomloss"``
             (``SamplesLoss`` tensorized, small grids only).
