@@ -90,8 +90,49 @@ class OGMCLI(LightningCLI):
             }
         )
 
+    def _parse_ckpt_path(self) -> None:
+        """Check ``--ckpt_path`` and apply the checkpoint's hyper-parameters to ``model``.
+
+        Lightning would ``torch.load`` the file here (a traceback on a bad file) and overwrite the
+        model's arguments with the checkpoint's without a word. Instead: a file that is missing,
+        corrupt, truncated or of another model is one :class:`ConfigError` (exit 2); then every
+        ``--model.X`` flag given on the command line is compared with the value the checkpoint
+        sets. Evaluation-only arguments (:data:`EVAL_ONLY_MODEL_ARGS`) under ``validate``, ``test``
+        and ``predict`` are applied (they do not change the weights); any other flag that differs
+        from the checkpoint is rejected with a message saying that the checkpoint's value wins.
+        """
+        from ogm_lightning.checkpoints import check_ckpt_path
+
+        sub = self.config.get("subcommand")
+        if not sub:
+            return
+        ckpt_path = self.config[sub].get("ckpt_path")
+        summary = check_ckpt_path(ckpt_path)
+        if summary is None:
+            return
+        keys = explicit_model_keys(sys.argv[1:])
+        before = {k: copy.deepcopy(_get_dotted(self.config[sub].model, k)) for k in keys}
+        super()._parse_ckpt_path()
+        model = self.config[sub].model
+        for key in keys:
+            after = _get_dotted(model, key)
+            if _plain(after) == _plain(before[key]):
+                continue
+            if sub != "fit" and key.split(".")[0] in EVAL_ONLY_MODEL_ARGS:
+                _set_dotted(model, key, before[key])
+                continue
+            raise ConfigError(
+                f"--model.{key} {json.dumps(_plain(before[key]))} differs from the value "
+                f"{json.dumps(_plain(after))} stored in the checkpoint {ckpt_path}; the "
+                f"checkpoint's value wins (its weights were trained with it). Drop the flag, or "
+                f"train a new model without --ckpt_path"
+            )
+
     def before_instantiate_classes(self) -> None:
         cfg = self.config[self.subcommand] if self.subcommand else self.config
+        if self.subcommand == "predict" and cfg.get("return_predictions") is None:
+            # the PredictionWriter streams every batch to disk; Lightning must not keep them too
+            cfg["return_predictions"] = False
         run_dir = cfg.get("run_dir")
         if not run_dir:
             run_dir = str(
@@ -120,9 +161,16 @@ class OGMCLI(LightningCLI):
 
     def _instantiate_trainer(self, config: dict[str, Any], callbacks: list) -> Any:
         # Rich progress bar by default; none at all when the user disables progress bars.
-        from lightning.pytorch.callbacks import ProgressBar, RichProgressBar
+        from lightning.pytorch.callbacks import BasePredictionWriter, ProgressBar, RichProgressBar
 
         configured = list(config.get("callbacks") or [])
+        if self.subcommand == "predict" and not any(
+            isinstance(c, BasePredictionWriter) for c in [*configured, *callbacks]
+        ):
+            # predict writes <run_dir>/predictions/ unless the user configured a writer
+            from ogm_lightning.callbacks.prediction_writer import PredictionWriter
+
+            callbacks = [*callbacks, PredictionWriter()]
         if config.get("enable_progress_bar") is False:
             config["callbacks"] = [c for c in configured if not isinstance(c, ProgressBar)]
         elif not any(isinstance(c, ProgressBar) for c in [*configured, *callbacks]):
@@ -162,12 +210,75 @@ class OGMCLI(LightningCLI):
                 cols, rows = table.columns(), table.rows()
                 lg.log_table(key="test/table", columns=cols, data=rows)
 
+    def after_predict(self) -> None:
+        from lightning.pytorch.callbacks import BasePredictionWriter
+
+        for cb in self.trainer.callbacks:
+            out = getattr(cb, "result_dir", None) if isinstance(cb, BasePredictionWriter) else None
+            if out is not None:
+                print(f"predictions written to {out}")
+
     # LightningCLI calls ``after_<subcommand>`` hooks when they exist.
     def after_fit(self) -> None:
         best = getattr(self.trainer.checkpoint_callback, "best_model_path", "")
         if best:
             print(f"best checkpoint: {best}")
         print(f"run directory: {self.run_dir}")
+
+
+#: model arguments that only change how a trained model is evaluated: given with ``--ckpt_path``
+#: to ``validate``/``test``/``predict`` they are applied, not overridden by the checkpoint's
+EVAL_ONLY_MODEL_ARGS = ("test_horizons", "test_baseline", "ap_thresholds")
+
+
+def explicit_model_keys(argv: list[str]) -> list[str]:
+    """The dotted keys of the ``--model.X`` flags in ``argv`` (``backbone.num_hidden``)."""
+    keys: list[str] = []
+    for arg in argv:
+        if arg.startswith("--model."):
+            key = arg[len("--model.") :].partition("=")[0]
+            for suffix in (".init_args", ".class_path"):
+                key = key.replace(suffix, "")
+            if key and key not in keys:
+                keys.append(key)
+    return keys
+
+
+def _get_dotted(node: Any, key: str) -> Any:
+    for part in key.split("."):
+        if node is None:
+            return None
+        if hasattr(node, "init_args") and not hasattr(node, part) and node.init_args is not None:
+            node = node.init_args
+        node = node.get(part) if hasattr(node, "get") else getattr(node, part, None)
+    return node
+
+
+def _set_dotted(node: Any, key: str, value: Any) -> None:
+    *parents, last = key.split(".")
+    for part in parents:
+        node = node.get(part) if hasattr(node, "get") else getattr(node, part)
+        if hasattr(node, "init_args") and node.init_args is not None and part != "init_args":
+            node = node.init_args if not hasattr(node, last) else node
+    node[last] = value
+
+
+def _plain(value: Any) -> Any:
+    """A comparable plain form of a parsed value (Namespaces and dataclasses become dicts)."""
+    import dataclasses
+
+    from jsonargparse import Namespace
+
+    if isinstance(value, Namespace):
+        value = value.as_dict()
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        value = dataclasses.asdict(value)
+    if isinstance(value, dict):
+        value = value.get("init_args", value) if "class_path" in value else value
+        return {k: _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    return value
 
 
 def _load_yaml(path: Path) -> Any:

@@ -115,10 +115,13 @@ def _parser() -> argparse.ArgumentParser:
     )
 
     data = sub.add_parser(
-        "data", help="check a data set (strict validator) or print its class table"
+        "data",
+        help="check a data set or a predictions directory (strict validator), or print its class table",
     )
     dsub = data.add_subparsers(dest="action", required=True)
-    chk = dsub.add_parser("check", help="run the strict validator")
+    chk = dsub.add_parser(
+        "check", help="run the strict validator (a data set or a predictions directory)"
+    )
     chk.add_argument("root")
     chk.add_argument("--header-only", action="store_true", help="skip the value scan")
     st = dsub.add_parser("stats", help="print the class table (samples, frames, cells per class)")
@@ -262,6 +265,15 @@ def _data(args: argparse.Namespace) -> int:
     from ogm_lightning.data.validate import validate_dataset
 
     if args.action == "check":
+        from ogm_lightning.data.predictions import manifest_kind, validate_predictions
+
+        if manifest_kind(args.root) == "predictions":
+            pm = validate_predictions(args.root, deep=not args.header_only)
+            print(
+                f"OK {Path(args.root)}: predictions of {pm.num_sequences} sequences × "
+                f"{pm.context} + {pm.horizon} frames; channels {', '.join(pm.channels)}"
+            )
+            return 0
         m = validate_dataset(args.root, deep=not args.header_only)
         sizes = ", ".join(
             f"{k}: {v.num_sequences} sequences × {v.sequence_length} frames"

@@ -3,15 +3,17 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 import lightning as L
 import torch
+from lightning.pytorch.utilities import rank_zero_warn
 from torch import Tensor, nn
 
 from ogm_lightning.channels import OCCUPANCY, channel_indices
-from ogm_lightning.errors import ConfigError, DataError
+from ogm_lightning.errors import ConfigError, DataError, OGMError
 from ogm_lightning.heads import (
     HeadConfig,
     as_dataclass,
@@ -25,8 +27,20 @@ from ogm_lightning.metrics import MSE, build_metric_collection
 from ogm_lightning.models import BackboneConfig, ScheduledSampling, build_network
 
 LOSS_FRAMES = ("all", "future")
+NONFINITE_MODES = ("stop", "skip")
 
-__all__ = ["LOSS_FRAMES", "BackboneConfig", "OGMTask", "build_network"]
+__all__ = [
+    "LOSS_FRAMES",
+    "NONFINITE_MODES",
+    "BackboneConfig",
+    "NonFiniteLossError",
+    "OGMTask",
+    "build_network",
+]
+
+
+class NonFiniteLossError(OGMError, FloatingPointError):
+    """A training step produced a NaN/inf prediction, loss or gradient (``on_nonfinite: stop``)."""
 
 
 class OGMTask(L.LightningModule):
@@ -51,6 +65,12 @@ class OGMTask(L.LightningModule):
         test_baseline: also evaluate the Persistence baseline on the test batches and put it in the
             table next to the model.
         ap_thresholds: bins of the Average Precision metric (``None``: exact).
+        on_nonfinite: what a training step with a non-finite prediction, loss or gradient does.
+            ``stop`` (default): raise :class:`NonFiniteLossError` naming the step, the head, its
+            loss term and the batch index, before any optimiser step or checkpoint after it (the
+            last checkpoint stays the last good one). ``skip``: no optimiser step for that batch;
+            the count is logged as ``train/nonfinite_skipped`` (under DDP every rank skips when
+            any rank saw a non-finite value, so the ranks stay in step).
     """
 
     def __init__(
@@ -68,8 +88,16 @@ class OGMTask(L.LightningModule):
         test_horizons: list[int] | None = None,
         test_baseline: bool = True,
         ap_thresholds: int | None = 100,
+        on_nonfinite: str = "stop",
     ) -> None:
         super().__init__()
+        if on_nonfinite not in NONFINITE_MODES:
+            raise ConfigError(
+                f"model.on_nonfinite must be one of {NONFINITE_MODES}, got {on_nonfinite!r}"
+            )
+        self.on_nonfinite = on_nonfinite
+        self.nonfinite_skipped = 0
+        """Training steps skipped for a non-finite value in this process (``skip`` mode)."""
         # Checkpoints written by the CLI hold these as plain mappings: accept both forms.
         self.backbone_cfg = as_dataclass(BackboneConfig, backbone) or BackboneConfig()
         self.head_cfgs = (
@@ -188,23 +216,111 @@ class OGMTask(L.LightningModule):
         for name, v in parts.items() if len(parts) > 1 else ():
             self.log(f"{stage}/loss_{name}", v, batch_size=bs, **kw)
 
-    def training_step(self, batch: tuple[Tensor, Tensor], batch_idx: int) -> Tensor:
+    def training_step(self, batch: tuple[Tensor, Tensor], batch_idx: int) -> Tensor | None:
         inputs, target = batch
         b, t = inputs.shape[:2]
         mask = None
         if not self.observes_targets:
             mask = self.sampling.mask(b, t, self.context, self.global_step, device=inputs.device)
         preds, logits = self(inputs, targets=target, sampling_mask=mask)
-        loss, parts = self.compute_loss(preds, logits, target[:, 1:])
+        problem = self._nonfinite_outputs(preds, logits)
+        loss, parts = (None, {}) if problem else self.compute_loss(preds, logits, target[:, 1:])
+        if loss is not None and not torch.isfinite(loss.detach()):
+            problem = self._nonfinite_loss_terms(parts)
+        if self._nonfinite_decision(problem is not None):
+            self._on_nonfinite(problem or "a non-finite value on another rank", batch_idx)
+            return None  # skip mode: Lightning runs no backward / optimiser step for None
+        assert loss is not None
         self._log_loss("train", loss, parts, b)
         self.log("train/teacher_prob", self.sampling.future_prob(self.global_step), batch_size=b)
         if self._trainer is not None and self.trainer.optimizers:
             self.log("train/lr", self.trainer.optimizers[0].param_groups[0]["lr"], batch_size=b)
+        if self.on_nonfinite == "skip":
+            self.log("train/nonfinite_skipped", float(self.nonfinite_skipped), batch_size=b)
         return loss
+
+    # ------------------------------------------------------------------ non-finite guard
+    def _loss_term(self, i: int) -> str:
+        fn = self.losses[i]
+        terms = getattr(fn, "losses", None)
+        if isinstance(terms, Mapping):
+            return f"{getattr(fn, 'name', type(fn).__name__)}({', '.join(terms)})"
+        return str(getattr(fn, "name", "") or type(fn).__name__)
+
+    def _nonfinite_outputs(self, preds: Tensor, logits: Tensor) -> str | None:
+        # one reduction each (a NaN/inf makes the sum non-finite); the heads only on failure
+        if math.isfinite(float(preds.detach().sum())) and math.isfinite(
+            float(logits.detach().sum())
+        ):
+            return None
+        for i, (h, sl) in enumerate(zip(self.head_cfgs, self.head_slices)):
+            for label, x in (("predictions", preds), ("logits", logits)):
+                bad = ~torch.isfinite(x.detach()[:, :, sl])
+                if bool(bad.any()):
+                    return (
+                        f"head {h.name!r} (loss term {self._loss_term(i)}) produced "
+                        f"{int(bad.sum())} non-finite {label}"
+                    )
+        return None  # only a finite sum that overflowed
+
+    def _nonfinite_loss_terms(self, parts: dict[str, Tensor]) -> str:
+        for i, h in enumerate(self.head_cfgs):
+            v = parts.get(h.name)
+            if v is not None and not bool(torch.isfinite(v.detach()).all()):
+                return f"head {h.name!r}, loss term {self._loss_term(i)}: loss = {float(v)}"
+        return "the weighted sum of the heads' finite losses overflowed"
+
+    def _nonfinite_decision(self, bad: bool) -> bool:
+        """``bad`` on any rank (one all-reduce per step under DDP, only in ``skip`` mode)."""
+        if (
+            self.on_nonfinite == "skip"
+            and self._trainer is not None
+            and self.trainer.world_size > 1
+        ):
+            return bool(self.trainer.strategy.reduce_boolean_decision(bad, all=False))
+        return bad
+
+    def _on_nonfinite(self, problem: str, batch_idx: int) -> None:
+        step = self.global_step
+        epoch = self.current_epoch if self._trainer is not None else 0
+        where = f"training step {step} (epoch {epoch}, batch {batch_idx})"
+        if self.on_nonfinite == "stop":
+            raise NonFiniteLossError(
+                f"non-finite value at {where}: {problem}. Stopped before the optimiser step; the "
+                f"checkpoints written so far are from finite steps. Lower model.lr, set "
+                f"trainer.gradient_clip_val, or set model.on_nonfinite: skip"
+            )
+        self.nonfinite_skipped += 1
+        self.log("train/nonfinite_skipped", float(self.nonfinite_skipped))
+        rank_zero_warn(f"skipped {where}: {problem} ({self.nonfinite_skipped} skipped so far)")
+
+    def on_before_optimizer_step(self, optimizer: Any) -> None:
+        # A finite loss can still give inf gradients (e.g. a huge lr one step earlier): stop (or
+        # skip) here, before clipping would turn them into NaN and the step into NaN weights.
+        grads = [p.grad for p in self.parameters() if p.grad is not None]
+        if not grads:
+            return
+        norm = torch.nn.utils.get_total_norm(grads, error_if_nonfinite=False)
+        bad = not bool(torch.isfinite(norm))
+        if not self._nonfinite_decision(bad):
+            return
+        batch_idx = int(self.trainer.fit_loop.epoch_loop.batch_idx)
+        self._on_nonfinite(f"non-finite gradients (total norm {float(norm)})", batch_idx)
+        for p in self.parameters():
+            p.grad = None  # skip mode: Adam leaves parameters without a gradient unchanged
 
     def validation_step(self, batch: tuple[Tensor, Tensor], batch_idx: int) -> None:
         inputs, target = batch
         preds, logits = self(inputs, targets=target)
+        problem = self._nonfinite_outputs(preds, logits)
+        if problem is not None:
+            # the free rollout overflows where teacher-forced training steps did not
+            where = f"validation after training step {self.global_step} (batch {batch_idx})"
+            raise NonFiniteLossError(
+                f"non-finite value in {where}: {problem}. The weights diverged; the "
+                f"checkpoints written before this validation are the last good ones. Lower "
+                f"model.lr or set trainer.gradient_clip_val"
+            )
         loss, parts = self.compute_loss(preds, logits, target[:, 1:])
         self._log_loss("val", loss, parts, inputs.shape[0], sync_dist=True)
         k = self.target_channels.index(OCCUPANCY) if OCCUPANCY in self.target_channels else 0
@@ -269,12 +385,26 @@ class OGMTask(L.LightningModule):
 
     # ------------------------------------------------------------------ predict
     def predict_step(self, batch: tuple[Tensor, Tensor], batch_idx: int) -> dict[str, Tensor]:
+        """One batch of predictions for :class:`~ogm_lightning.callbacks.prediction_writer.PredictionWriter`.
+
+        Returns ``preds (B, horizon, C, H, W)`` probabilities in [0, 1] of the target channels,
+        ``target`` (same shape, the ground truth of those frames), ``context (B, τ, C_in, H, W)``
+        (the observed input frames) and, when Lightning tracks them (a prediction writer is
+        attached), ``index (B,)``: the data set indices of the batch's sequences.
+        """
         inputs, target = batch
         preds, _ = self(inputs, targets=target)
-        return {
+        out = {
             "preds": preds[:, self.context - 1 :].clamp(0, 1),
             "target": target[:, self.context :],
+            "context": inputs[:, : self.context],
         }
+        indices = None
+        if self._trainer is not None:
+            indices = getattr(self.trainer.predict_loop, "current_batch_indices", None)
+        if indices is not None and len(indices) == inputs.shape[0]:
+            out["index"] = torch.as_tensor(list(indices), dtype=torch.long)
+        return out
 
     # ------------------------------------------------------------------ optimiser
     def configure_optimizers(self):

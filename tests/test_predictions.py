@@ -326,7 +326,7 @@ def tiny_dm(tiny_dataset):
 
 
 def test_trainer_predict_writes_every_sequence_once(tmp_path, tiny_dm):
-    """Real Trainer.predict on today's predict_step (preds + target, indices from the sampler)."""
+    """Real Trainer.predict on OGMTask.predict_step (preds, target, context, index)."""
     task = _tiny_task()
     writer = PredictionWriter()
     _trainer(tmp_path, writer).predict(task, datamodule=tiny_dm, return_predictions=False)
@@ -335,7 +335,8 @@ def test_trainer_predict_writes_every_sequence_once(tmp_path, tiny_dm):
     p = load_predictions(validate_predictions(out).root)
     n = len(tiny_dm.dataset("test_long", 5))
     assert p.manifest.num_sequences == n == writer.written_rows
-    assert p.context is None and p.manifest.source["split"] == "test_long"
+    assert p.context is not None and p.manifest.source["split"] == "test_long"
+    assert p.manifest.context == 2 and p.manifest.context_channels == ("occupancy",)
     # every row equals the model's own prediction for that sequence, in data set order
     ds = tiny_dm.dataset("test_long", 5)
     task.eval()
@@ -346,6 +347,7 @@ def test_trainer_predict_writes_every_sequence_once(tmp_path, tiny_dm):
             seq = p.sequence(i)
             assert np.abs(seq["preds"] - ref["preds"][0].numpy()).max() <= PREDS_MAX_ERROR
             np.testing.assert_array_equal(seq["target"], ref["target"][0].numpy())
+            np.testing.assert_allclose(seq["context"], x[:2].numpy(), atol=1e-6)
 
 
 def test_trainer_predict_with_index_and_context(tmp_path, tiny_dm):
