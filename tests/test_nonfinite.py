@@ -15,9 +15,9 @@ import lightning as L
 import numpy as np
 import pytest
 import torch
+from conftest import TINY_MODEL
 from lightning.pytorch.callbacks import ModelCheckpoint
 
-from conftest import TINY_MODEL
 from ogm_lightning.data import OGMDataModule
 from ogm_lightning.errors import ConfigError
 from ogm_lightning.models import BackboneConfig
