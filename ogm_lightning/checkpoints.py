@@ -76,7 +76,14 @@ def _load(path: Path) -> Any:
                 f"expected {expected}, whose contents are tensors and plain values. Only load a "
                 f"file like this with torch.load(weights_only=False) if you trust its origin"
             ) from None
-        if zipfile.is_zipfile(path) or "zip archive" in text or "central directory" in text:
+        with open(path, "rb") as f:
+            zip_start = f.read(4) == b"PK\x03\x04"  # torch's zip format, cut before its end
+        if (
+            zip_start
+            or zipfile.is_zipfile(path)
+            or "zip archive" in text
+            or "central directory" in text
+        ):
             raise ConfigError(
                 f"{path}: is truncated or corrupt ({type(e).__name__}: {text.splitlines()[0] if text else ''}); "
                 f"expected {expected}"
