@@ -24,10 +24,17 @@ from pathlib import Path
 from typing import Any
 
 import torch
+from lightning.pytorch.plugins.io import TorchCheckpointIO
 
 from ogm_lightning.errors import ConfigError
 
-__all__ = ["LIGHTNING_CKPT_NAMES", "check_checkpoint", "check_ckpt_path", "is_special_ckpt_path"]
+__all__ = [
+    "LIGHTNING_CKPT_NAMES",
+    "AtomicCheckpointIO",
+    "check_checkpoint",
+    "check_ckpt_path",
+    "is_special_ckpt_path",
+]
 
 LIGHTNING_CKPT_NAMES: tuple[str, ...] = ("last", "best", "hpc", "registry")
 """``ckpt_path`` values that Lightning resolves itself (``registry`` also as ``registry:…``)."""
@@ -182,3 +189,26 @@ def check_checkpoint(path: str | os.PathLike, *, model_class: type | None = None
         "hyper_parameters": dict(hparams),
         "num_tensors": len(got),
     }
+
+
+class AtomicCheckpointIO(TorchCheckpointIO):
+    """Lightning's checkpoint writer, but each file appears whole or not at all.
+
+    Lightning writes ``last.ckpt`` in place, so a run killed (SIGKILL, a pre-empted job) while it
+    is rewritten leaves a truncated file, and ``--ckpt_path last`` then has nothing to resume
+    from. Here the file is written next to its destination and renamed over it (``os.replace`` is
+    atomic within a file system): the previous checkpoint stays intact until the new one is
+    complete. The CLI installs it unless ``trainer.plugins`` is set.
+    """
+
+    def save_checkpoint(
+        self, checkpoint: dict[str, Any], path: Any, storage_options: Any = None
+    ) -> None:
+        target = Path(path)
+        target.parent.mkdir(parents=True, exist_ok=True)
+        tmp = target.with_name(f".{target.name}.{os.getpid()}.partial")
+        try:
+            super().save_checkpoint(checkpoint, tmp, storage_options)
+            os.replace(tmp, target)
+        finally:
+            tmp.unlink(missing_ok=True)

@@ -59,8 +59,9 @@ class OGMCLI(LightningCLI):
     * ``--run_dir`` (default ``runs/<subcommand>-<time>``) holds checkpoints, the W&B offline run,
       tables and media; the trainer's ``default_root_dir`` and the logger's ``save_dir`` follow it.
     * Two checkpoints: ``checkpoint`` keeps the best by ``val/loss``; ``last_checkpoint`` rewrites
-      ``last.ckpt`` after every epoch (a monitored checkpoint only refreshes ``last.ckpt`` on a new
-      top-k in Lightning 2.6).
+      ``last.ckpt`` after every epoch, or every N training steps with
+      ``--last_checkpoint.every_n_train_steps N`` (the resume point of ``--ckpt_path last``).
+      Files are renamed into place (:class:`~ogm_lightning.checkpoints.AtomicCheckpointIO`).
     """
 
     def add_arguments_to_parser(self, parser: LightningArgumentParser) -> None:
@@ -84,9 +85,15 @@ class OGMCLI(LightningCLI):
         parser.add_lightning_class_args(ModelCheckpoint, "last_checkpoint")
         parser.set_defaults(
             {
+                # Lightning 2.6 writes a ``save_last`` copy only when a top-k checkpoint was
+                # saved in the same step, so with save_top_k 0 last.ckpt appeared only at the
+                # end of training (a killed run had none). An unmonitored top-1 named "last"
+                # rewrites last.ckpt at every trigger: each epoch by default, or every N
+                # training steps with ``--last_checkpoint.every_n_train_steps N``.
                 "last_checkpoint.monitor": None,
-                "last_checkpoint.save_top_k": 0,
-                "last_checkpoint.save_last": True,
+                "last_checkpoint.save_top_k": 1,
+                "last_checkpoint.filename": "last",
+                "last_checkpoint.save_last": False,
             }
         )
 
@@ -164,6 +171,11 @@ class OGMCLI(LightningCLI):
         from lightning.pytorch.callbacks import BasePredictionWriter, ProgressBar, RichProgressBar
 
         configured = list(config.get("callbacks") or [])
+        if not config.get("plugins"):
+            # checkpoints are renamed into place: a kill mid-save leaves the previous one intact
+            from ogm_lightning.checkpoints import AtomicCheckpointIO
+
+            config["plugins"] = [AtomicCheckpointIO()]
         if self.subcommand == "predict" and not any(
             isinstance(c, BasePredictionWriter) for c in [*configured, *callbacks]
         ):

@@ -406,6 +406,44 @@ class OGMTask(L.LightningModule):
             out["index"] = torch.as_tensor(list(indices), dtype=torch.long)
         return out
 
+    # ------------------------------------------------------------------ resume: random state
+    def on_save_checkpoint(self, checkpoint: dict[str, Any]) -> None:
+        """Store the global random states (Python, NumPy, torch CPU and CUDA) in the checkpoint.
+
+        Lightning restores weights, optimiser, schedulers and loop counters, not the random
+        state; the scheduled-sampling masks and the train loader's shuffle draw from torch's
+        global generator, so without it a resumed run would diverge from an uninterrupted one.
+        Stored as tensors and plain values (the checkpoint stays weights-only loadable).
+        """
+        import random
+
+        import numpy as np
+
+        kind, keys, pos, has_gauss, gauss = np.random.get_state()  # noqa: NPY002 (the global one)
+        checkpoint["ogm_rng"] = {
+            "python": _to_lists(random.getstate()),
+            "numpy": [str(kind), torch.from_numpy(keys.astype(np.int64)), pos, has_gauss, gauss],
+            "torch": torch.get_rng_state(),
+            "cuda": torch.cuda.get_rng_state_all() if torch.cuda.is_available() else [],
+        }
+
+    def on_load_checkpoint(self, checkpoint: dict[str, Any]) -> None:
+        """Restore what :meth:`on_save_checkpoint` stored (older checkpoints: nothing)."""
+        import random
+
+        import numpy as np
+
+        state = checkpoint.get("ogm_rng")
+        if not state:
+            return
+        random.setstate(_to_tuples(state["python"]))
+        kind, keys, pos, has_gauss, gauss = state["numpy"]
+        np.random.set_state((kind, keys.numpy().astype(np.uint32), pos, has_gauss, gauss))  # noqa: NPY002
+        torch.set_rng_state(state["torch"])
+        if state["cuda"] and torch.cuda.is_available():
+            if len(state["cuda"]) == torch.cuda.device_count():
+                torch.cuda.set_rng_state_all(state["cuda"])
+
     # ------------------------------------------------------------------ optimiser
     def configure_optimizers(self):
         params = [p for p in self.parameters() if p.requires_grad]
@@ -416,3 +454,11 @@ class OGMTask(L.LightningModule):
             return opt
         sched = torch.optim.lr_scheduler.ExponentialLR(opt, gamma=self.lr_decay)
         return {"optimizer": opt, "lr_scheduler": {"scheduler": sched, "interval": "epoch"}}
+
+
+def _to_lists(x: Any) -> Any:
+    return [_to_lists(v) for v in x] if isinstance(x, (tuple, list)) else x
+
+
+def _to_tuples(x: Any) -> Any:
+    return tuple(_to_tuples(v) for v in x) if isinstance(x, list) else x
