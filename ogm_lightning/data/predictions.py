@@ -191,6 +191,46 @@ def decode(name: str, stored: np.ndarray, scale: float | None = None) -> np.ndar
     return out if s == 1.0 else out / np.float32(s)
 
 
+class _RowFile:
+    """Rows of an ``.npy`` file written with ``os.pwrite``, not through a memory map.
+
+    Pages written through a shared memory map stay resident in the writing process (its RSS grows
+    with every sequence written, measured +255 MB for 1000 sequences of 64x64 grids); written
+    through the file they go to the page cache only, which the kernel evicts as needed, so the
+    writer's memory stays flat in ``N``.
+    """
+
+    def __init__(self, path: Path) -> None:
+        with open(path, "rb") as f:
+            version = np.lib.format.read_magic(f)
+            shape, fortran, dtype = (
+                np.lib.format.read_array_header_1_0(f)
+                if version == (1, 0)
+                else np.lib.format.read_array_header_2_0(f)
+            )
+            offset = f.tell()
+        if fortran:
+            raise DataError(f"{path}: expected a C-ordered array")
+        self.path, self.shape, self.dtype, self.offset = path, tuple(shape), np.dtype(dtype), offset
+        self.row_bytes = int(np.prod(self.shape[1:], dtype=np.int64)) * self.dtype.itemsize
+        self._fd: int | None = os.open(path, os.O_RDWR)
+
+    def __setitem__(self, rows: np.ndarray, values: np.ndarray) -> None:
+        assert self._fd is not None
+        values = np.ascontiguousarray(values, dtype=self.dtype)
+        for row, value in zip(rows.tolist(), values):
+            os.pwrite(self._fd, memoryview(value).cast("B"), self.offset + row * self.row_bytes)
+
+    def flush(self) -> None:
+        if self._fd is not None:
+            os.fsync(self._fd)
+
+    def close(self) -> None:
+        if self._fd is not None:
+            os.close(self._fd)
+            self._fd = None
+
+
 class PredictionsWriter:
     """Stream predictions into a predictions directory, atomically (see the module docstring).
 
@@ -252,7 +292,7 @@ class PredictionsWriter:
         self.source = dict(source or {})
         self.extra = dict(extra or {})
         self.tmp_dir = self.out_dir.with_name(f".{self.out_dir.name}{PARTIAL_SUFFIX}")
-        self._arrays: dict[str, np.ndarray] = {}
+        self._arrays: dict[str, _RowFile] = {}
         self._written = np.zeros(self.num_sequences, dtype=bool)
 
     # ------------------------------------------------------------------ set-up
@@ -272,9 +312,11 @@ class PredictionsWriter:
             shutil.rmtree(self.tmp_dir)  # left by a killed run: nothing in it is trusted
         self.tmp_dir.mkdir(parents=True)
         for name, shape in self._shapes().items():
-            self._arrays[name] = np.lib.format.open_memmap(
-                self.tmp_dir / f"{name}.npy", mode="w+", dtype=_DTYPES[name], shape=shape
-            )
+            path = self.tmp_dir / f"{name}.npy"
+            # header + (sparse) zero data, then closed: rows are written through the file
+            mm = np.lib.format.open_memmap(path, mode="w+", dtype=_DTYPES[name], shape=shape)
+            del mm
+            self._arrays[name] = _RowFile(path)
 
     def open(self) -> None:
         """Open the arrays :meth:`create` allocated (the other ranks, after a barrier)."""
@@ -285,7 +327,8 @@ class PredictionsWriter:
                 raise DataError(
                     f"{path}: expected {_DTYPES[name]} {shape}, got {arr.dtype} {arr.shape}"
                 )
-            self._arrays[name] = arr
+            del arr
+            self._arrays[name] = _RowFile(path)
 
     # ------------------------------------------------------------------ writing
     @property
@@ -352,7 +395,7 @@ class PredictionsWriter:
     def save_written(self, rank: int) -> Path:
         """Flush the arrays and record the rows this process wrote (``written.rank<r>.npy``)."""
         for arr in self._arrays.values():
-            arr.flush()  # type: ignore[union-attr]
+            arr.flush()
         path = self.tmp_dir / f"written.rank{int(rank)}.npy"
         np.save(path, self._written)
         return path
@@ -368,7 +411,8 @@ class PredictionsWriter:
         for rec in records:
             done |= np.load(rec, allow_pickle=False)
         for arr in self._arrays.values():
-            arr.flush()  # type: ignore[union-attr]
+            arr.flush()
+            arr.close()
         self._arrays.clear()
         if not done.all():
             missing = np.flatnonzero(~done)
@@ -404,6 +448,8 @@ class PredictionsWriter:
 
     def abort(self) -> None:
         """Drop the arrays and remove the temporary directory (after an error)."""
+        for arr in self._arrays.values():
+            arr.close()
         self._arrays.clear()
         shutil.rmtree(self.tmp_dir, ignore_errors=True)
 
