@@ -137,6 +137,10 @@ class OGMCLI(LightningCLI):
 
     def before_instantiate_classes(self) -> None:
         cfg = self.config[self.subcommand] if self.subcommand else self.config
+        if self.subcommand in ("validate", "test") and cfg.trainer.get("use_distributed_sampler"):
+            # Lightning's DistributedSampler pads the split to a multiple of the rank count
+            # (samples counted twice); the loaders get a non-padding one instead
+            cfg.trainer.use_distributed_sampler = False
         if self.subcommand == "predict" and cfg.get("return_predictions") is None:
             # the PredictionWriter streams every batch to disk; Lightning must not keep them too
             cfg["return_predictions"] = False
@@ -190,6 +194,8 @@ class OGMCLI(LightningCLI):
         return super()._instantiate_trainer(config, callbacks)
 
     def after_instantiate_classes(self) -> None:
+        if self.subcommand in ("validate", "test") and self.datamodule is not None:
+            _unpadded_eval_loaders(self.trainer, self.datamodule)
         model = self.model
         if isinstance(model, OGMTask):
             model.run_dir = self.run_dir
@@ -236,6 +242,48 @@ class OGMCLI(LightningCLI):
         if best:
             print(f"best checkpoint: {best}")
         print(f"run directory: {self.run_dir}")
+
+
+def _unpadded_eval_loaders(trainer: Any, datamodule: Any) -> None:
+    """Give ``datamodule``'s val/test loaders a sampler that splits, never pads, across ranks.
+
+    Each rank evaluates a disjoint part of the split and every sequence exactly once (ranks may
+    get one sequence more or less); the metrics' sum states then reduce to the one-process
+    values. With one process the loaders are left as they are.
+    """
+    from lightning.pytorch.overrides.distributed import UnrepeatedDistributedSampler
+    from torch.utils.data import DataLoader
+
+    def unpadded(loader: Any) -> Any:
+        if trainer.world_size <= 1 or not isinstance(loader, DataLoader):
+            return loader
+        sampler = UnrepeatedDistributedSampler(
+            loader.dataset,
+            num_replicas=trainer.world_size,
+            rank=trainer.global_rank,
+            shuffle=False,
+        )
+        return DataLoader(
+            loader.dataset,
+            batch_size=loader.batch_size,
+            sampler=sampler,
+            num_workers=loader.num_workers,
+            collate_fn=loader.collate_fn,
+            pin_memory=loader.pin_memory,
+            drop_last=False,
+            persistent_workers=loader.persistent_workers if loader.num_workers > 0 else False,
+        )
+
+    for name in ("val_dataloader", "test_dataloader"):
+        original = getattr(datamodule, name)
+
+        def wrapped(original: Any = original) -> Any:
+            loaders = original()
+            if isinstance(loaders, (list, tuple)):
+                return type(loaders)(unpadded(x) for x in loaders)
+            return unpadded(loaders)
+
+        setattr(datamodule, name, wrapped)
 
 
 #: model arguments that only change how a trained model is evaluated: given with ``--ckpt_path``
