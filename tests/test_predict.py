@@ -120,3 +120,18 @@ def test_test_and_predict_memory_is_flat_in_the_number_of_sequences(fitted, tmp_
         data = n_more * 2 * 20 * 32 * 32 / 2**20  # test + test_long, uint8
         assert growth < data + 0.25 * kept, (cmd, peaks)
         assert peaks[cmd, 1000] < 1.15 * peaks[cmd, 100], (cmd, peaks)
+
+
+def test_eval_only_model_flags_with_ckpt_path_are_applied(fitted, tmp_path):
+    """``--model.test_horizons`` / ``--model.test_baseline`` with ``--ckpt_path`` are applied
+    (they do not change the weights); see tests/test_bad_input.py for a flag that is refused."""
+    import csv
+
+    ds, ckpt = fitted
+    rd = tmp_path / "t"
+    assert main(["test", f"--data.root={ds}", *ARGS, f"--ckpt_path={ckpt}",
+                 "--model.test_horizons=[5]", "--model.test_baseline=false",
+                 f"--run_dir={rd}"]) == 0  # fmt: skip
+    with open(rd / "tables" / "metrics.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert {(r["run"], r["horizon"]) for r in rows} == {("predrnnpp", "5")}, rows
