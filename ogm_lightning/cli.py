@@ -59,8 +59,9 @@ class OGMCLI(LightningCLI):
     * ``--run_dir`` (default ``runs/<subcommand>-<time>``) holds checkpoints, the W&B offline run,
       tables and media; the trainer's ``default_root_dir`` and the logger's ``save_dir`` follow it.
     * Two checkpoints: ``checkpoint`` keeps the best by ``val/loss``; ``last_checkpoint`` rewrites
-      ``last.ckpt`` after every epoch (a monitored checkpoint only refreshes ``last.ckpt`` on a new
-      top-k in Lightning 2.6).
+      ``last.ckpt`` after every epoch, or every N training steps with
+      ``--last_checkpoint.every_n_train_steps N`` (the resume point of ``--ckpt_path last``).
+      Files are renamed into place (:class:`~ogm_lightning.checkpoints.AtomicCheckpointIO`).
     """
 
     def add_arguments_to_parser(self, parser: LightningArgumentParser) -> None:
@@ -84,14 +85,65 @@ class OGMCLI(LightningCLI):
         parser.add_lightning_class_args(ModelCheckpoint, "last_checkpoint")
         parser.set_defaults(
             {
+                # Lightning 2.6 writes a ``save_last`` copy only when a top-k checkpoint was
+                # saved in the same step, so with save_top_k 0 last.ckpt appeared only at the
+                # end of training (a killed run had none). An unmonitored top-1 named "last"
+                # rewrites last.ckpt at every trigger: each epoch by default, or every N
+                # training steps with ``--last_checkpoint.every_n_train_steps N``.
                 "last_checkpoint.monitor": None,
-                "last_checkpoint.save_top_k": 0,
-                "last_checkpoint.save_last": True,
+                "last_checkpoint.save_top_k": 1,
+                "last_checkpoint.filename": "last",
+                "last_checkpoint.save_last": False,
             }
         )
 
+    def _parse_ckpt_path(self) -> None:
+        """Check ``--ckpt_path`` and apply the checkpoint's hyper-parameters to ``model``.
+
+        Lightning would ``torch.load`` the file here (a traceback on a bad file) and overwrite the
+        model's arguments with the checkpoint's without a word. Instead: a file that is missing,
+        corrupt, truncated or of another model is one :class:`ConfigError` (exit 2); then every
+        ``--model.X`` flag given on the command line is compared with the value the checkpoint
+        sets. Evaluation-only arguments (:data:`EVAL_ONLY_MODEL_ARGS`) under ``validate``, ``test``
+        and ``predict`` are applied (they do not change the weights); any other flag that differs
+        from the checkpoint is rejected with a message saying that the checkpoint's value wins.
+        """
+        from ogm_lightning.checkpoints import check_ckpt_path
+
+        sub = self.config.get("subcommand")
+        if not sub:
+            return
+        ckpt_path = self.config[sub].get("ckpt_path")
+        summary = check_ckpt_path(ckpt_path)
+        if summary is None:
+            return
+        keys = explicit_model_keys(sys.argv[1:])
+        before = {k: copy.deepcopy(_get_dotted(self.config[sub].model, k)) for k in keys}
+        super()._parse_ckpt_path()
+        model = self.config[sub].model
+        for key in keys:
+            after = _get_dotted(model, key)
+            if _plain(after) == _plain(before[key]):
+                continue
+            if sub != "fit" and key.split(".")[0] in EVAL_ONLY_MODEL_ARGS:
+                _set_dotted(model, key, before[key])
+                continue
+            raise ConfigError(
+                f"--model.{key} {json.dumps(_plain(before[key]))} differs from the value "
+                f"{json.dumps(_plain(after))} stored in the checkpoint {ckpt_path}; the "
+                f"checkpoint's value wins (its weights were trained with it). Drop the flag, or "
+                f"train a new model without --ckpt_path"
+            )
+
     def before_instantiate_classes(self) -> None:
         cfg = self.config[self.subcommand] if self.subcommand else self.config
+        if self.subcommand in ("validate", "test") and cfg.trainer.get("use_distributed_sampler"):
+            # Lightning's DistributedSampler pads the split to a multiple of the rank count
+            # (samples counted twice); the loaders get a non-padding one instead
+            cfg.trainer.use_distributed_sampler = False
+        if self.subcommand == "predict" and cfg.get("return_predictions") is None:
+            # the PredictionWriter streams every batch to disk; Lightning must not keep them too
+            cfg["return_predictions"] = False
         run_dir = cfg.get("run_dir")
         if not run_dir:
             run_dir = str(
@@ -120,9 +172,21 @@ class OGMCLI(LightningCLI):
 
     def _instantiate_trainer(self, config: dict[str, Any], callbacks: list) -> Any:
         # Rich progress bar by default; none at all when the user disables progress bars.
-        from lightning.pytorch.callbacks import ProgressBar, RichProgressBar
+        from lightning.pytorch.callbacks import BasePredictionWriter, ProgressBar, RichProgressBar
 
         configured = list(config.get("callbacks") or [])
+        if not config.get("plugins"):
+            # checkpoints are renamed into place: a kill mid-save leaves the previous one intact
+            from ogm_lightning.checkpoints import AtomicCheckpointIO
+
+            config["plugins"] = [AtomicCheckpointIO()]
+        if self.subcommand == "predict" and not any(
+            isinstance(c, BasePredictionWriter) for c in [*configured, *callbacks]
+        ):
+            # predict writes <run_dir>/predictions/ unless the user configured a writer
+            from ogm_lightning.callbacks.prediction_writer import PredictionWriter
+
+            callbacks = [*callbacks, PredictionWriter()]
         if config.get("enable_progress_bar") is False:
             config["callbacks"] = [c for c in configured if not isinstance(c, ProgressBar)]
         elif not any(isinstance(c, ProgressBar) for c in [*configured, *callbacks]):
@@ -130,6 +194,8 @@ class OGMCLI(LightningCLI):
         return super()._instantiate_trainer(config, callbacks)
 
     def after_instantiate_classes(self) -> None:
+        if self.subcommand in ("validate", "test") and self.datamodule is not None:
+            _unpadded_eval_loaders(self.trainer, self.datamodule)
         model = self.model
         if isinstance(model, OGMTask):
             model.run_dir = self.run_dir
@@ -162,12 +228,117 @@ class OGMCLI(LightningCLI):
                 cols, rows = table.columns(), table.rows()
                 lg.log_table(key="test/table", columns=cols, data=rows)
 
+    def after_predict(self) -> None:
+        from lightning.pytorch.callbacks import BasePredictionWriter
+
+        for cb in self.trainer.callbacks:
+            out = getattr(cb, "result_dir", None) if isinstance(cb, BasePredictionWriter) else None
+            if out is not None:
+                print(f"predictions written to {out}")
+
     # LightningCLI calls ``after_<subcommand>`` hooks when they exist.
     def after_fit(self) -> None:
         best = getattr(self.trainer.checkpoint_callback, "best_model_path", "")
         if best:
             print(f"best checkpoint: {best}")
         print(f"run directory: {self.run_dir}")
+
+
+def _unpadded_eval_loaders(trainer: Any, datamodule: Any) -> None:
+    """Give ``datamodule``'s val/test loaders a sampler that splits, never pads, across ranks.
+
+    Each rank evaluates a disjoint part of the split and every sequence exactly once (ranks may
+    get one sequence more or less); the metrics' sum states then reduce to the one-process
+    values. With one process the loaders are left as they are.
+    """
+    from lightning.pytorch.overrides.distributed import UnrepeatedDistributedSampler
+    from torch.utils.data import DataLoader
+
+    def unpadded(loader: Any) -> Any:
+        if trainer.world_size <= 1 or not isinstance(loader, DataLoader):
+            return loader
+        sampler = UnrepeatedDistributedSampler(
+            loader.dataset,
+            num_replicas=trainer.world_size,
+            rank=trainer.global_rank,
+            shuffle=False,
+        )
+        return DataLoader(
+            loader.dataset,
+            batch_size=loader.batch_size,
+            sampler=sampler,
+            num_workers=loader.num_workers,
+            collate_fn=loader.collate_fn,
+            pin_memory=loader.pin_memory,
+            drop_last=False,
+            persistent_workers=loader.persistent_workers if loader.num_workers > 0 else False,
+        )
+
+    for name in ("val_dataloader", "test_dataloader"):
+        original = getattr(datamodule, name)
+
+        def wrapped(original: Any = original) -> Any:
+            loaders = original()
+            if isinstance(loaders, (list, tuple)):
+                return type(loaders)(unpadded(x) for x in loaders)
+            return unpadded(loaders)
+
+        setattr(datamodule, name, wrapped)
+
+
+#: model arguments that only change how a trained model is evaluated: given with ``--ckpt_path``
+#: to ``validate``/``test``/``predict`` they are applied, not overridden by the checkpoint's
+EVAL_ONLY_MODEL_ARGS = ("test_horizons", "test_baseline", "ap_thresholds")
+
+
+def explicit_model_keys(argv: list[str]) -> list[str]:
+    """The dotted keys of the ``--model.X`` flags in ``argv`` (``backbone.num_hidden``)."""
+    keys: list[str] = []
+    for arg in argv:
+        if arg.startswith("--model."):
+            key = arg[len("--model.") :].partition("=")[0]
+            for suffix in (".init_args", ".class_path"):
+                key = key.replace(suffix, "")
+            if key and key not in keys:
+                keys.append(key)
+    return keys
+
+
+def _get_dotted(node: Any, key: str) -> Any:
+    for part in key.split("."):
+        if node is None:
+            return None
+        if hasattr(node, "init_args") and not hasattr(node, part) and node.init_args is not None:
+            node = node.init_args
+        node = node.get(part) if hasattr(node, "get") else getattr(node, part, None)
+    return node
+
+
+def _set_dotted(node: Any, key: str, value: Any) -> None:
+    *parents, last = key.split(".")
+    for part in parents:
+        node = node.get(part) if hasattr(node, "get") else getattr(node, part)
+        if hasattr(node, "init_args") and node.init_args is not None and part != "init_args":
+            node = node.init_args if not hasattr(node, last) else node
+    node[last] = value
+
+
+def _plain(value: Any) -> Any:
+    """A comparable plain form of a parsed value (Namespaces and dataclasses become dicts)."""
+    import dataclasses
+
+    from jsonargparse import Namespace
+
+    if isinstance(value, Namespace):
+        value = value.as_dict()
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        value = dataclasses.asdict(value)
+    if isinstance(value, dict):
+        value = value.get("init_args", value) if "class_path" in value else value
+        return {k: _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    return value
 
 
 def _load_yaml(path: Path) -> Any:

@@ -77,13 +77,19 @@ from ._validation import (
     reduce_frames,
 )
 from .sinkhorn_geomloss import GEOMLOSS_MAX_CELLS, sinkhorn_divergence_geomloss
-from .sinkhorn_solver import epsilon_schedule, grid_diameter, sinkhorn_divergence_grid
+from .sinkhorn_solver import (
+    MAX_BLUR,
+    epsilon_schedule,
+    grid_diameter,
+    sinkhorn_divergence_grid,
+)
 
 __all__ = [
     "BACKENDS",
     "EMPTY_MASS",
     "EMPTY_MODES",
     "GEOMLOSS_MAX_CELLS",
+    "MAX_BLUR",
     "SinkhornL1Loss",
     "SinkhornLoss",
     "epsilon_schedule",
@@ -121,7 +127,7 @@ def grid_to_measure(x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
 def _check_sinkhorn_options(
     blur: object, scaling: object, backend: object, empty: object, loss: str
 ) -> tuple[float, float, str, str]:
-    blur = real_option(blur, "blur", loss, low=0.0, low_open=True)
+    blur = real_option(blur, "blur", loss, low=0.0, low_open=True, high=MAX_BLUR)
     scaling = real_option(
         scaling, "scaling", loss, low=0.0, high=1.0, low_open=True, high_open=True
     )
@@ -173,7 +179,7 @@ def sinkhorn_loss(
     Args:
         pred, target: ``(B, T, C, H, W)``, values in [0, 1] (negative values count as 0); each
             ``(H, W)`` frame is normalised to unit mass (see the module docstring).
-        blur: ``> 0``, ``eps = blur**2``; ``blur * W`` cells. Default 0.01, the study's setting.
+        blur: in ``(0, MAX_BLUR]`` (10), ``eps = blur**2``; ``blur * W`` cells. Default 0.01, the study's setting.
         scaling: ε-scaling ratio in (0, 1), default 0.5 as geomloss.
         backend: ``"grid"`` (separable solver, any size, CPU/GPU) or ``"geomloss"``
             (``SamplesLoss`` tensorized, small grids only).

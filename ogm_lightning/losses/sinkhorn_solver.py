@@ -25,7 +25,13 @@ from ogm_lightning.errors import ShapeError
 
 from ._validation import real_option
 
-__all__ = ["epsilon_schedule", "grid_diameter", "sinkhorn_divergence_grid"]
+MAX_BLUR = 10.0
+"""Largest accepted ``blur`` (in unit-square units, i.e. ``10 * W`` cells). Beyond a few grid widths
+the Gibbs kernel is flat over the grid, the divergence carries no shape information, and the float32
+debiased sum cancels: blur 1e3 gives -3e-4 and blur 1e9 gives 4096 on 16x16 binary grids, outside
+``[0, max cost <= 1]``. A larger blur is a :class:`~ogm_lightning.errors.ConfigError`."""
+
+__all__ = ["MAX_BLUR", "epsilon_schedule", "grid_diameter", "sinkhorn_divergence_grid"]
 
 # Row chunks of the log-sum-exp: small on CPU so the (rows, L, L) block stays in cache (measured
 # ~1.7x faster than 16M-element blocks), large on GPU to keep kernel launches few.
@@ -165,7 +171,7 @@ def sinkhorn_divergence_grid(
     Args:
         a, b: ``(N, H, W)`` non-negative weights, each frame summing to 1 (not normalised here;
             see :func:`grid_to_measure`). Gradients flow to both.
-        blur: ``> 0``; ``eps = blur**2`` (a Gaussian blur of ``blur * W`` cells).
+        blur: in ``(0, MAX_BLUR]``; ``eps = blur**2`` (a Gaussian blur of ``blur * W`` cells).
         scaling: in (0, 1), ratio of successive blurs of the annealing.
         chunk_elements: size of the blocks of the log-sum-exp (memory/speed trade-off; by
             default small on CPU, large on GPU).
@@ -178,7 +184,7 @@ def sinkhorn_divergence_grid(
         raise ShapeError(
             f"sinkhorn_divergence_grid: a and b must both be (N, H, W), got {tuple(a.shape)} and {tuple(b.shape)}"
         )
-    blur = real_option(blur, "blur", "sinkhorn", low=0.0, low_open=True)
+    blur = real_option(blur, "blur", "sinkhorn", low=0.0, low_open=True, high=MAX_BLUR)
     scaling = real_option(
         scaling, "scaling", "sinkhorn", low=0.0, high=1.0, low_open=True, high_open=True
     )
