@@ -51,6 +51,11 @@ class OGMTask(L.LightningModule):
         test_baseline: also evaluate the Persistence baseline on the test batches and put it in the
             table next to the model.
         ap_thresholds: bins of the Average Precision metric (``None``: exact).
+        clamp_predictions: clamp the predictions to [0, 1] before the test metrics score them
+            (default). ``False`` scores the raw head outputs, as the study's Sinkhorn and BCE rows
+            must have (their MSE is far above 1): MSE is then unbounded, IS and Accuracy are
+            unchanged (they threshold the values), and AP bins values below 0 under every
+            threshold and values above 1 over every threshold.
     """
 
     def __init__(
@@ -68,6 +73,7 @@ class OGMTask(L.LightningModule):
         test_horizons: list[int] | None = None,
         test_baseline: bool = True,
         ap_thresholds: int | None = 100,
+        clamp_predictions: bool = True,
     ) -> None:
         super().__init__()
         # Checkpoints written by the CLI hold these as plain mappings: accept both forms.
@@ -92,6 +98,7 @@ class OGMTask(L.LightningModule):
         self.test_horizons = sorted(test_horizons or [5, 15])
         self.test_baseline = test_baseline
         self.ap_thresholds = ap_thresholds
+        self.clamp_predictions = bool(clamp_predictions)
         self.target_channels = head_channels(self.head_cfgs)
         self.save_hyperparameters()
 
@@ -110,6 +117,10 @@ class OGMTask(L.LightningModule):
         self.val_mse = nn.ModuleList(MSE() for _ in range(horizon))
         self.test_metrics: nn.Module | None = None
         self.baseline_metrics: nn.Module | None = None
+        # with data.short_test_split: the horizons scored on the short split
+        self.short_test_metrics: nn.Module | None = None
+        self.short_baseline_metrics: nn.Module | None = None
+        self._two_test_loaders = False
         self.run_dir: Path | None = None
         # After ``test``: {run name: collection result} and the table built from it.
         self.test_results: dict[str, Any] = {}
@@ -227,39 +238,64 @@ class OGMTask(L.LightningModule):
 
     # ------------------------------------------------------------------ test: the study's table
     def on_test_start(self) -> None:
-        def collection() -> nn.Module:
+        def collection(horizons: list[int], per_step: bool = True) -> nn.Module:
             return build_metric_collection(
-                self.target_channels, horizons=self.test_horizons, ap_thresholds=self.ap_thresholds
+                self.target_channels,
+                horizons=horizons,
+                per_step=per_step,
+                ap_thresholds=self.ap_thresholds,
+                # unclamped predictions may leave [0, 1] on purpose (model.clamp_predictions)
+                validate_args=self.clamp_predictions,
             ).to(self.device)
 
-        self.test_metrics = collection()
-        if self.test_baseline and not self.observes_targets:
-            self.baseline_metrics = collection()
+        # data.short_test_split: horizons <= data.horizon on the short split (loader 0), the
+        # longer ones on the long split (loader 1), as the study tests T = 5 and T = 15
+        dm = getattr(self.trainer, "datamodule", None) if self._trainer is not None else None
+        short_h: list[int] = []
+        if dm is not None and getattr(dm, "short_test_split", None) is not None:
+            short_h = [h for h in self.test_horizons if h <= dm.horizon]
+        long_h = [h for h in self.test_horizons if h not in short_h]
+        baseline = self.test_baseline and not self.observes_targets
+        self.short_test_metrics = collection(short_h, per_step=False) if short_h else None
+        self.short_baseline_metrics = (
+            collection(short_h, per_step=False) if short_h and baseline else None
+        )
+        self.test_metrics = collection(long_h) if long_h else None
+        self.baseline_metrics = collection(long_h) if long_h and baseline else None
+        self._two_test_loaders = (
+            dm is not None and getattr(dm, "short_test_split", None) is not None
+        )
 
-    def test_step(self, batch: tuple[Tensor, Tensor], batch_idx: int) -> None:
+    def test_step(
+        self, batch: tuple[Tensor, Tensor], batch_idx: int, dataloader_idx: int = 0
+    ) -> None:
         inputs, target = batch
+        short = self._two_test_loaders and dataloader_idx == 0
+        metrics = self.short_test_metrics if short else self.test_metrics
+        baseline = self.short_baseline_metrics if short else self.baseline_metrics
+        if metrics is None:
+            return
         future = target.shape[1] - self.context
-        if future < max(self.test_horizons):
+        if future < metrics.frames_needed:
             raise DataError(
                 f"test sequences give {future} future frames but model.test_horizons asks for "
-                f"{max(self.test_horizons)}; set data.test_horizon >= {max(self.test_horizons)}"
+                f"{metrics.frames_needed}; set data.test_horizon >= {metrics.frames_needed}"
             )
         preds, _ = self(inputs, targets=target)
         fut_t = target[:, self.context :]
-        assert self.test_metrics is not None
-        self.test_metrics.update(preds[:, self.context - 1 :].clamp(0, 1), fut_t)
-        if self.baseline_metrics is not None:
+        fut_p = preds[:, self.context - 1 :]
+        metrics.update(fut_p.clamp(0, 1) if self.clamp_predictions else fut_p, fut_t)
+        if baseline is not None:
             last = target[:, self.context - 1 : self.context].expand_as(fut_t)
-            self.baseline_metrics.update(last, fut_t)
+            baseline.update(last, fut_t)
 
     def on_test_epoch_end(self) -> None:
         from ogm_lightning.report import MetricTable
 
-        assert self.test_metrics is not None
         name = "persistence" if self.observes_targets else self.backbone_cfg.name
-        rows = {name: self.test_metrics.compute()}
-        if self.baseline_metrics is not None:
-            rows["persistence"] = self.baseline_metrics.compute()
+        rows = {name: _merged(self.short_test_metrics, self.test_metrics)}
+        if self.baseline_metrics is not None or self.short_baseline_metrics is not None:
+            rows["persistence"] = _merged(self.short_baseline_metrics, self.baseline_metrics)
         table = MetricTable.from_results(rows)
         self.test_results = rows
         self.test_report = table
@@ -286,3 +322,15 @@ class OGMTask(L.LightningModule):
             return opt
         sched = torch.optim.lr_scheduler.ExponentialLR(opt, gamma=self.lr_decay)
         return {"optimizer": opt, "lr_scheduler": {"scheduler": sched, "interval": "epoch"}}
+
+
+def _merged(short: nn.Module | None, long: nn.Module | None) -> dict[str, Any]:
+    """One collection result from the short-split and long-split collections (either may be
+    ``None``): the union of their horizons, the per-step curves of the long one."""
+    out: dict[str, Any] = {"horizons": {}, "steps": {}}
+    for part in (short, long):
+        if part is not None:
+            res = part.compute()
+            out["horizons"].update(res["horizons"])
+            out["steps"].update(res["steps"])
+    return out

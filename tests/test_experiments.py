@@ -54,8 +54,15 @@ def test_head_preset_by_name_equals_the_head_file(tiny_evidential: Path, tmp_pat
     _fit("--model.heads=vehicle_pedestrian", f"--data.root={tiny_evidential}", tmp_path=tmp_path)
 
 
+def _loss_sweep(path: Path) -> object:
+    """The base config of every loss in the fast suite; its variants (``<loss>_<setting>``, the
+    study's hyper-parameter searches) with ``-m slow``."""
+    base = path.stem == yaml.safe_load(path.read_text())["name"]
+    return pytest.param(path, id=path.stem, marks=() if base else (pytest.mark.slow,))
+
+
 @pytest.mark.parametrize(
-    "loss_file", sorted((CONFIGS / "loss").glob("*.yaml")), ids=lambda p: p.stem
+    "loss_file", [_loss_sweep(p) for p in sorted((CONFIGS / "loss").glob("*.yaml"))]
 )
 def test_every_loss_config_trains(loss_file: Path, tiny_dataset: Path, tmp_path: Path) -> None:
     act = "sigmoid" if loss_file.stem == "bce" else "identity"
@@ -64,6 +71,25 @@ def test_every_loss_config_trains(loss_file: Path, tiny_dataset: Path, tmp_path:
 
 
 EXPERIMENTS = sorted((CONFIGS / "experiment").glob("*/*.yaml"))
+# The sets whose file name is the loss file's name (the others, with their row-by-row
+# expectations, are checked by tests/test_study_configs.py).
+NAMED_BY_LOSS = ("toy_study", "loss_study", "semantic_study")
+# Loss files that differ from the experiment file's name (the study's own hyper-parameters).
+LOSS_OF = {("toy_study", "ssim"): "ssim_w11", ("toy_study", "sinkhorn_l1"): "sinkhorn_l1_blur0p01"}
+# One config per set trains in the fast suite; the full sweep is marked slow.
+# (cheap rows: the Sinkhorn losses and the head presets are trained by the loss / head sweeps)
+FAST = {"toy_study/ssim", "loss_study/l1", "semantic_study/l1"} | {
+    "paper_table1/bce",
+    "ssim_window/w127",
+    "sinkhorn_blur/sinkhorn_l1_blur1",
+    "head_ablation/occupancy",
+}
+
+
+def _sweep(exp: Path) -> object:
+    key = f"{exp.parent.name}/{exp.stem}"
+    marks = () if key in FAST else (pytest.mark.slow,)
+    return pytest.param(exp, id=key, marks=marks)
 
 
 def _loss_file(name: str) -> object:
@@ -76,6 +102,8 @@ def test_study_gpu_preset_resolves_to_the_study_settings() -> None:
     cfg = _resolved("experiment/study_gpu")
     assert cfg["model"]["backbone"]["num_hidden"] == [64, 64, 64, 64]
     assert cfg["model"]["backbone"]["filter_size"] == 5
+    assert cfg["data"]["train_samples"] == 16 * 32  # 32 batches of 16, with replacement
+    assert cfg["model"]["sampling"]["decay_steps"] <= 200 * 32  # ends closed-loop
     assert cfg["model"]["lr"] == 1e-3 and cfg["model"]["lr_decay"] == 0.977
     assert cfg["data"]["batch_size"] == 16 and cfg["trainer"]["limit_train_batches"] == 32
     assert cfg["trainer"]["max_epochs"] == 200
@@ -87,13 +115,17 @@ def test_study_gpu_preset_resolves_to_the_study_settings() -> None:
     assert cfg["trainer"]["logger"]["init_args"]["group"] == "study"
 
 
-@pytest.mark.parametrize("exp", EXPERIMENTS, ids=lambda p: f"{p.parent.name}/{p.stem}")
+@pytest.mark.parametrize(
+    "exp",
+    [e for e in EXPERIMENTS if e.parent.name in NAMED_BY_LOSS],
+    ids=lambda p: f"{p.parent.name}/{p.stem}",
+)
 def test_every_experiment_config_resolves_to_what_it_claims(exp: Path) -> None:
     """The folder names the study, the file names the loss: check heads, loss, data and logger."""
     study, loss = exp.parent.name, exp.stem
     cfg = _resolved("experiment/study_gpu", f"experiment/{study}/{loss}")
     heads = cfg["model"]["heads"]
-    assert len(heads) == 1 and heads[0]["loss"] == _loss_file(loss)
+    assert len(heads) == 1 and heads[0]["loss"] == _loss_file(LOSS_OF.get((study, loss), loss))
     assert heads[0]["weight"] == 1.0 and heads[0]["layers"] == 1
     channels = SEMANTIC if study == "semantic_study" else ["occupancy"]
     assert heads[0]["channels"] == channels
@@ -122,7 +154,7 @@ def test_experiment_files_state_only_their_diff() -> None:
         assert isinstance(cfg["model"]["heads"], dict) and "preset" in cfg["model"]["heads"], exp
 
 
-@pytest.mark.parametrize("exp", EXPERIMENTS, ids=lambda p: f"{p.parent.name}/{p.stem}")
+@pytest.mark.parametrize("exp", [_sweep(e) for e in EXPERIMENTS])
 def test_every_experiment_config_trains(
     exp: Path, tiny_dataset: Path, tiny_evidential: Path, tmp_path: Path
 ) -> None:

@@ -22,6 +22,11 @@ args:
   trainer.max_epochs: 8
   trainer.limit_train_batches: 16
   trainer.limit_val_batches: 5
+  # closed-loop for the last quarter of the 8 x 16 = 128 steps, as testing is (default.yaml's
+  # 400-step decay would still feed ground truth 68 % of the time at the end)
+  model.sampling.decay_steps: 96
+  # T = 5 on the 10-frame test split, T = 15 on the 20-frame test_long split, as the study
+  data.short_test_split: test
 runs:
   - name: l1
     args:

@@ -8,7 +8,7 @@ from pathlib import Path
 import lightning as L
 import numpy as np
 import torch
-from torch.utils.data import DataLoader, Dataset
+from torch.utils.data import DataLoader, Dataset, RandomSampler
 
 from ogm_lightning.channels import SEMANTIC_CLASSES, STORAGE_SCALE, channel_indices
 from ogm_lightning.data.format import Manifest, open_split
@@ -88,12 +88,22 @@ class OGMDataModule(L.LightningDataModule):
         input_channels: channels fed to the model (the study: occupancy only).
         target_channels: channels the heads predict, in head order.
         test_split: split used by ``test`` (``test_long`` for 5 → 15, ``test`` for 5 → 5).
+        short_test_split: ``None`` (default): every test horizon is scored on ``test_split``.
+            A split name (the study: ``test``, its 10-frame windows): ``test`` then serves two
+            loaders, this split cut to ``context + horizon`` frames first and ``test_split``
+            (``context + test_horizon`` frames) second; the task scores the horizons up to
+            ``horizon`` on the first and the longer ones on the second, as the study tests
+            T = 5 on its 10-frame test set and T = 15 on the 20-frame one.
         predict_split: split used by ``predict``.
         synthetic: what to generate when ``root`` is ``None``.
         cache_dir: where generated data sets live (default: :func:`default_cache_dir`).
         validate: ``"full"`` scans every value before training; ``"header"`` checks manifest and
             array headers only (for very large, already checked data sets).
         generation_workers: worker processes for generating the synthetic set.
+        train_samples: ``None`` (default) shuffles the train split once per epoch (an epoch is
+            ``ceil(len(train) / batch_size)`` batches). An int draws that many train windows per
+            epoch uniformly *with replacement* (a ``RandomSampler(replacement=True)``), so an
+            epoch can be longer than the split: the study's 32 batches of 16 from 300 windows.
     """
 
     def __init__(
@@ -107,11 +117,13 @@ class OGMDataModule(L.LightningDataModule):
         input_channels: list[str] | None = None,
         target_channels: list[str] | None = None,
         test_split: str = "test_long",
+        short_test_split: str | None = None,
         predict_split: str = "test_long",
         synthetic: SyntheticConfig | None = None,
         cache_dir: str | None = None,
         validate: str = "full",
         generation_workers: int | None = None,
+        train_samples: int | None = None,
     ) -> None:
         super().__init__()
         self.root = root
@@ -120,10 +132,12 @@ class OGMDataModule(L.LightningDataModule):
         self.input_channels = list(input_channels or ["occupancy"])
         self.target_channels = list(target_channels or ["occupancy"])
         self.test_split, self.predict_split = test_split, predict_split
+        self.short_test_split = short_test_split
         self.synthetic = synthetic or SyntheticConfig()
         self.cache_dir = cache_dir
         self.validate = validate
         self.generation_workers = generation_workers
+        self.train_samples = train_samples
         self.manifest: Manifest | None = None
         self._check_options()
 
@@ -131,6 +145,8 @@ class OGMDataModule(L.LightningDataModule):
         for name in ("context", "horizon", "test_horizon", "batch_size"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"data.{name} must be >= 1, got {getattr(self, name)}")
+        if self.train_samples is not None and self.train_samples < 1:
+            raise ConfigError(f"data.train_samples must be >= 1 or null, got {self.train_samples}")
         if self.num_workers < 0:
             raise ConfigError(f"data.num_workers must be >= 0, got {self.num_workers}")
         channel_indices(self.input_channels)
@@ -176,6 +192,9 @@ class OGMDataModule(L.LightningDataModule):
             needs["val"] = self.stage_frames("fit")
         if stage in (None, "test"):
             needs[self.test_split] = self.stage_frames("test")
+            if self.short_test_split is not None:
+                short = self.stage_frames("fit")
+                needs[self.short_test_split] = max(short, needs.get(self.short_test_split, 0))
         if stage in (None, "predict"):
             needs[self.predict_split] = self.stage_frames("predict")
         manifest = validate_dataset(
@@ -217,10 +236,15 @@ class OGMDataModule(L.LightningDataModule):
         )
 
     def _loader(self, split: str, frames: int, shuffle: bool) -> DataLoader:
+        data = self.dataset(split, frames)
+        sampler = None
+        if shuffle and self.train_samples is not None:
+            sampler = RandomSampler(data, replacement=True, num_samples=self.train_samples)
         return DataLoader(
-            self.dataset(split, frames),
+            data,
             batch_size=self.batch_size,
-            shuffle=shuffle,
+            shuffle=shuffle and sampler is None,
+            sampler=sampler,
             num_workers=self.num_workers,
             persistent_workers=self.num_workers > 0,
             pin_memory=torch.cuda.is_available(),
@@ -233,8 +257,12 @@ class OGMDataModule(L.LightningDataModule):
     def val_dataloader(self) -> DataLoader:
         return self._loader("val", self.stage_frames("fit"), shuffle=False)
 
-    def test_dataloader(self) -> DataLoader:
-        return self._loader(self.test_split, self.stage_frames("test"), shuffle=False)
+    def test_dataloader(self) -> DataLoader | list[DataLoader]:
+        """The ``test_split`` loader; with ``short_test_split`` the list ``[short, long]``."""
+        long = self._loader(self.test_split, self.stage_frames("test"), shuffle=False)
+        if self.short_test_split is None:
+            return long
+        return [self._loader(self.short_test_split, self.stage_frames("fit"), shuffle=False), long]
 
     def predict_dataloader(self) -> DataLoader:
         return self._loader(self.predict_split, self.stage_frames("predict"), shuffle=False)

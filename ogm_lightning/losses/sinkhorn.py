@@ -20,6 +20,24 @@ study's ``blur = 0.01`` is about 1.3 cells (close to exact transport) and ``blur
 cells, the whole grid (the divergence then behaves like a smooth kernel distance, mostly sensitive
 to the centres of mass).
 
+**Coordinates.** ``coordinates="unit"`` (default) places the cells in the unit square as above.
+``coordinates="cells"`` places them at cell indices, row ``i`` at ``y = i + 0.5`` (square grids
+only, ``H == W == N``): ``blur`` is then in cells, and every distance is ``N`` times larger. Scaling
+the positions by ``N`` scales the cost, the temperature schedule and every ``OT_eps`` by ``N**2``,
+so ``cells`` with blur ``b`` is computed exactly as ``N**2 * unit(blur = b / N)`` (the solver is
+not changed).
+
+Which reading the study's "blur 1" used decides the balance of ``sinkhorn_l1``. Measured on
+evidential-world batches with the default model (benchmarks/sinkhorn_l1_balance.py,
+docs/study_configs.md), the unit-reading Sinkhorn term at blur 1 has about 1/400 of the L1 term's
+value and 1/70 to 1/230 of its parameter-gradient norm (nearly plain L1), while the cell reading at
+blur 1 cell has about 100 times the value and 60 to 220 times the gradient norm (nearly plain
+Sinkhorn). **The study's numbers support the unit reading:** its Sinkhorn + L1 rows at blur 1 sit
+next to L1 (thesis Table 4.2: MSE 2.12 against L1's 1.64 and Sinkhorn's 229.79, x10^-2) and barely
+move with the blur (Table B.2: 2.12, 1.84, 2.07 at blur 1, 0.1, 0.01), as an L1-dominated sum
+does; a Sinkhorn-dominated sum would sit near the Sinkhorn rows. ``coordinates="unit"`` is the
+default; configs/loss/sinkhorn_l1_cells.yaml offers the cell reading with ``l1_weight`` 100.
+
 **Annealing.** As in geomloss: the temperature starts at ``diameter**2`` (the diagonal of the
 bounding box of the cell centres, as geomloss estimates it) and is multiplied by ``scaling**2`` at
 each step until ``blur**2``; symmetric (averaged) updates of the four dual potentials
@@ -64,7 +82,7 @@ from __future__ import annotations
 
 import torch
 
-from ogm_lightning.errors import ConfigError
+from ogm_lightning.errors import ConfigError, ShapeError
 
 from ._base import GridLoss
 from ._validation import (
@@ -81,6 +99,7 @@ from .sinkhorn_solver import epsilon_schedule, grid_diameter, sinkhorn_divergenc
 
 __all__ = [
     "BACKENDS",
+    "COORDINATES",
     "EMPTY_MASS",
     "EMPTY_MODES",
     "GEOMLOSS_MAX_CELLS",
@@ -100,6 +119,7 @@ EMPTY_MASS = 1e-6
 
 EMPTY_MODES: tuple[str, ...] = ("uniform", "zero")
 BACKENDS: tuple[str, ...] = ("grid", "geomloss")
+COORDINATES: tuple[str, ...] = ("unit", "cells")
 
 
 def grid_to_measure(x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -138,8 +158,18 @@ def _per_frame_sinkhorn(
     backend: str,
     empty: str,
     chunk_elements: int | None,
+    coordinates: str = "unit",
 ) -> torch.Tensor:
     B, T, C, H, W = pred.shape
+    factor = 1.0
+    if coordinates == "cells":
+        if H != W:
+            raise ShapeError(
+                f"loss 'sinkhorn': coordinates='cells' needs square grids (H == W), got {H}x{W}; "
+                "use coordinates='unit'"
+            )
+        # positions x N: cost, temperatures and OT values x N^2 (see the module docstring)
+        blur, factor = blur / W, float(W * W)
     dtype = torch.promote_types(torch.promote_types(pred.dtype, target.dtype), torch.float32)
     # the log-domain iterations need at least float32 even under mixed precision
     with torch.autocast(device_type=pred.device.type, enabled=False):
@@ -153,6 +183,8 @@ def _per_frame_sinkhorn(
             s = sinkhorn_divergence_geomloss(a, b, blur=blur, scaling=scaling)
     silent = (a_empty & b_empty) if empty == "uniform" else (a_empty | b_empty)
     s = torch.where(silent, torch.zeros_like(s), s)
+    if factor != 1.0:
+        s = s * factor
     return s.view(B, T, C)
 
 
@@ -167,6 +199,7 @@ def sinkhorn_loss(
     weight: torch.Tensor | None = None,
     reduction: str = "mean",
     chunk_elements: int | None = None,
+    coordinates: str = "unit",
 ) -> torch.Tensor:
     """Debiased Sinkhorn divergence between each frame of ``pred`` and of ``target``.
 
@@ -184,14 +217,20 @@ def sinkhorn_loss(
             ``(B, T, C)``.
         chunk_elements: block size of the grid solver's log-sum-exp (see
             :func:`sinkhorn_divergence_grid`).
+        coordinates: ``"unit"`` (cells in the unit square, ``blur * W`` cells) or ``"cells"``
+            (cell-index positions, ``blur`` in cells, square grids only; values ``N**2`` times
+            the unit reading at blur ``blur / N``).
     """
     shape = check_pair(pred, target, "sinkhorn")
     blur, scaling, backend, empty = _check_sinkhorn_options(
         blur, scaling, backend, empty, "sinkhorn"
     )
+    coordinates = choice_option(coordinates, "coordinates", "sinkhorn", COORDINATES)
     check_reduction(reduction, "sinkhorn")
     w = frame_weight(weight, shape, "sinkhorn")
-    s = _per_frame_sinkhorn(pred, target, blur, scaling, backend, empty, chunk_elements)
+    s = _per_frame_sinkhorn(
+        pred, target, blur, scaling, backend, empty, chunk_elements, coordinates
+    )
     return reduce_frames(s, w, reduction)
 
 
@@ -207,11 +246,12 @@ def sinkhorn_l1_loss(
     weight: torch.Tensor | None = None,
     reduction: str = "mean",
     chunk_elements: int | None = None,
+    coordinates: str = "unit",
 ) -> torch.Tensor:
     """Sinkhorn + ``l1_weight`` * L1, per frame (the study's composite; its blur was 1).
 
     The Sinkhorn term sees only normalised shapes; the L1 term restores the scale of the values.
-    Options as :func:`sinkhorn_loss`; ``l1_weight >= 0`` (1 by default). ``weight`` is per
+    Options as :func:`sinkhorn_loss` (``coordinates`` included); ``l1_weight >= 0`` (1 by default). ``weight`` is per
     channel / frame and multiplies both terms. Returns a scalar (``"mean"``) or ``(B, T, C)``.
     """
     shape = check_pair(pred, target, "sinkhorn_l1")
@@ -219,15 +259,19 @@ def sinkhorn_l1_loss(
         blur, scaling, backend, empty, "sinkhorn_l1"
     )
     l1_weight = real_option(l1_weight, "l1_weight", "sinkhorn_l1", low=0.0)
+    coordinates = choice_option(coordinates, "coordinates", "sinkhorn_l1", COORDINATES)
     check_reduction(reduction, "sinkhorn_l1")
     w = frame_weight(weight, shape, "sinkhorn_l1")
-    s = _per_frame_sinkhorn(pred, target, blur, scaling, backend, empty, chunk_elements)
+    s = _per_frame_sinkhorn(
+        pred, target, blur, scaling, backend, empty, chunk_elements, coordinates
+    )
     l1 = reduce_cells((pred - target).abs(), None, "none")
     return reduce_frames(s + l1_weight * l1.to(s.dtype), w, reduction)
 
 
 class SinkhornLoss(GridLoss):
-    """Module form of :func:`sinkhorn_loss` (options ``blur``, ``scaling``, ``backend``, ``empty``)."""
+    """Module form of :func:`sinkhorn_loss` (options ``blur``, ``scaling``, ``backend``, ``empty``,
+    ``coordinates``)."""
 
     name = "sinkhorn"
     frame_level = True
@@ -240,14 +284,21 @@ class SinkhornLoss(GridLoss):
         backend: str = "grid",
         empty: str = "uniform",
         reduction: str = "mean",
+        coordinates: str = "unit",
     ) -> None:
         super().__init__()
         self.blur, self.scaling, self.backend, self.empty = _check_sinkhorn_options(
             blur, scaling, backend, empty, self.name
         )
         self.reduction = check_reduction(reduction, self.name)
+        self.coordinates = choice_option(coordinates, "coordinates", self.name, COORDINATES)
 
     def check_grid(self, height: int, width: int) -> None:
+        if self.coordinates == "cells" and height != width:
+            raise ConfigError(
+                f"loss {self.name!r}: coordinates='cells' needs a square grid, the grid is "
+                f"{height}x{width}; use coordinates='unit'"
+            )
         if self.backend == "geomloss" and height * width > GEOMLOSS_MAX_CELLS:
             raise ConfigError(
                 f"loss {self.name!r}: backend='geomloss' is limited to {GEOMLOSS_MAX_CELLS} cells, "
@@ -260,6 +311,7 @@ class SinkhornLoss(GridLoss):
             "scaling": self.scaling,
             "backend": self.backend,
             "empty": self.empty,
+            "coordinates": self.coordinates,
         }
 
     def forward(
@@ -274,6 +326,7 @@ class SinkhornLoss(GridLoss):
             empty=self.empty,
             weight=weight,
             reduction=self.reduction,
+            coordinates=self.coordinates,
         )
 
 
@@ -291,9 +344,15 @@ class SinkhornL1Loss(SinkhornLoss):
         backend: str = "grid",
         empty: str = "uniform",
         reduction: str = "mean",
+        coordinates: str = "unit",
     ) -> None:
         super().__init__(
-            blur=blur, scaling=scaling, backend=backend, empty=empty, reduction=reduction
+            blur=blur,
+            scaling=scaling,
+            backend=backend,
+            empty=empty,
+            reduction=reduction,
+            coordinates=coordinates,
         )
         self.l1_weight = real_option(l1_weight, "l1_weight", self.name, low=0.0)
 
@@ -313,4 +372,5 @@ class SinkhornL1Loss(SinkhornLoss):
             empty=self.empty,
             weight=weight,
             reduction=self.reduction,
+            coordinates=self.coordinates,
         )

@@ -1,6 +1,6 @@
-# Loss study (thesis Table 4.2, paper Table I): PredRNN++ trained on occupancy with L1.
+# thesis Table 4.2 (§4.2), row: L1.
 # python -m ogm_lightning fit --config experiment/study_gpu --config experiment/loss_study/l1
-# Only what differs from default.yaml (+ study_gpu): W&B group/name/tags, the head preset's loss.
+# Only what differs from default.yaml (+ study_gpu): W&B group/name/tags, the head preset and its loss.
 trainer:
   logger:
     init_args:

@@ -1,6 +1,6 @@
-# Loss study (thesis Table 4.2, paper Table I): PredRNN++ trained on occupancy with Sinkhorn + L1, blur 1.
+# thesis Table 4.2 (§4.2), row: Sinkhorn + L1, eps (blur) 1 (unit-square coordinates).
 # python -m ogm_lightning fit --config experiment/study_gpu --config experiment/loss_study/sinkhorn_l1
-# Only what differs from default.yaml (+ study_gpu): W&B group/name/tags, the head preset's loss.
+# Only what differs from default.yaml (+ study_gpu): W&B group/name/tags, the head preset and its loss.
 trainer:
   logger:
     init_args:

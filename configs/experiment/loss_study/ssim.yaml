@@ -1,6 +1,6 @@
-# Loss study (thesis Table 4.2, paper Table I): PredRNN++ trained on occupancy with SSIM 9x9.
+# thesis Table 4.2 (§4.2), row: SSIM, N = M = 9.
 # python -m ogm_lightning fit --config experiment/study_gpu --config experiment/loss_study/ssim
-# Only what differs from default.yaml (+ study_gpu): W&B group/name/tags, the head preset's loss.
+# Only what differs from default.yaml (+ study_gpu): W&B group/name/tags, the head preset and its loss.
 trainer:
   logger:
     init_args:

@@ -1,7 +1,7 @@
-# Multi-task study (thesis §4.3, Table 4.3): occupancy + six semantic channels from one 1x1
-# convolution, all seven trained with L1. Compare with experiment/loss_study/l1.
+# thesis Table 4.3 (§4.3), row: L1 Semantic: occupancy + six semantic channels from one 1x1 convolution,
+# all seven trained with L1 (compare experiment/loss_study/l1).
 # python -m ogm_lightning fit --config experiment/study_gpu --config experiment/semantic_study/l1
-# Only what differs from default.yaml (+ study_gpu): W&B group/name/tags, the head preset's loss.
+# Only what differs from default.yaml (+ study_gpu): W&B group/name/tags, the head preset and its loss.
 trainer:
   logger:
     init_args:

@@ -1,7 +1,7 @@
-# Multi-task study (thesis §4.3, Table 4.3): occupancy + six semantic channels from one 1x1
-# convolution, all seven trained with Sinkhorn + L1, blur 1. Compare with configs/experiment/loss_study/sinkhorn_l1.yaml.
+# thesis Table 4.3 (§4.3), row: Sinkhorn-L1 Semantic, blur 1, on all seven channels
+# (compare experiment/loss_study/sinkhorn_l1).
 # python -m ogm_lightning fit --config experiment/study_gpu --config experiment/semantic_study/sinkhorn_l1
-# Only what differs from default.yaml (+ study_gpu): W&B group/name/tags, the head preset's loss.
+# Only what differs from default.yaml (+ study_gpu): W&B group/name/tags, the head preset and its loss.
 trainer:
   logger:
     init_args:

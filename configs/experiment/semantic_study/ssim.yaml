@@ -1,7 +1,6 @@
-# Multi-task study (thesis §4.3, Table 4.3): occupancy + six semantic channels from one 1x1
-# convolution, all seven trained with SSIM 9x9. Compare with configs/experiment/loss_study/ssim.yaml.
+# thesis Table 4.3 (§4.3), row: SSIM Semantic, N = M = 9, on all seven channels (compare experiment/loss_study/ssim).
 # python -m ogm_lightning fit --config experiment/study_gpu --config experiment/semantic_study/ssim
-# Only what differs from default.yaml (+ study_gpu): W&B group/name/tags, the head preset's loss.
+# Only what differs from default.yaml (+ study_gpu): W&B group/name/tags, the head preset and its loss.
 trainer:
   logger:
     init_args:

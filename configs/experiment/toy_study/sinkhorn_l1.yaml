@@ -1,6 +1,8 @@
-# Toy study (thesis §4.1.4, Table 4.1): the synthetic parked-car world, Sinkhorn + L1, blur 1; 16 batches of 16 per epoch.
+# thesis Table 4.1 (§4.1.4), row: Sinkhorn + L1, eps (blur) 0.01.
 # python -m ogm_lightning fit --config experiment/study_gpu --config experiment/toy_study/sinkhorn_l1
-# Only what differs from default.yaml (+ study_gpu): W&B group/name/tags, the head preset's loss.
+# Only what differs from default.yaml (+ study_gpu): W&B group/name/tags, the head preset and its loss.
+# The toy table's epochs are 16 batches of 16 (§4.1.4); scheduled sampling ends at step
+# 2400 of the 3200 (200 x 16) so the last quarter of training is closed-loop, as testing is.
 trainer:
   limit_train_batches: 16
   logger:
@@ -9,9 +11,12 @@ trainer:
       name: sinkhorn_l1
       tags: [toy-study, sinkhorn_l1]
 model:
+  sampling:
+    decay_steps: 2400
   heads:
     preset: occupancy  # configs/heads/occupancy.yaml
-    loss: loss/sinkhorn_l1  # configs/loss/sinkhorn_l1.yaml
+    loss: loss/sinkhorn_l1_blur0p01  # configs/loss/sinkhorn_l1_blur0p01.yaml
 data:
+  train_samples: 256  # 16 x 16 windows per epoch
   synthetic:
     world: toy
