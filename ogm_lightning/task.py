@@ -81,6 +81,11 @@ class OGMTask(L.LightningModule):
             last checkpoint stays the last good one). ``skip``: no optimiser step for that batch;
             the count is logged as ``train/nonfinite_skipped`` (under DDP every rank skips when
             any rank saw a non-finite value, so the ranks stay in step).
+        clamp_predictions: clamp the predictions to [0, 1] before the test metrics score them
+            (default). ``False`` scores the raw head outputs, as the study's Sinkhorn and BCE rows
+            must have (their MSE is far above 1): MSE is then unbounded, IS and Accuracy are
+            unchanged (they threshold the values), and AP bins values below 0 under every
+            threshold and values above 1 over every threshold.
     """
 
     def __init__(
@@ -100,6 +105,7 @@ class OGMTask(L.LightningModule):
         ap_thresholds: int | None = 100,
         metrics: list[str] | None = None,
         on_nonfinite: str = "stop",
+        clamp_predictions: bool = True,
     ) -> None:
         super().__init__()
         if on_nonfinite not in NONFINITE_MODES:
@@ -138,6 +144,7 @@ class OGMTask(L.LightningModule):
         )
         if not self.metrics:
             raise ConfigError("model.metrics must name at least one metric (or be null: all)")
+        self.clamp_predictions = bool(clamp_predictions)
         self.target_channels = head_channels(self.head_cfgs)
         self.save_hyperparameters()
 
@@ -156,6 +163,10 @@ class OGMTask(L.LightningModule):
         self.val_mse = nn.ModuleList(MSE() for _ in range(horizon))
         self.test_metrics: nn.Module | None = None
         self.baseline_metrics: nn.Module | None = None
+        # with data.short_test_split: the horizons scored on the short split
+        self.short_test_metrics: nn.Module | None = None
+        self.short_baseline_metrics: nn.Module | None = None
+        self._two_test_loaders = False
         self.run_dir: Path | None = None
         # After ``test``: {run name: collection result} and the table built from it.
         self.test_results: dict[str, Any] = {}
@@ -415,39 +426,60 @@ class OGMTask(L.LightningModule):
         return torch.stack(parts, dim=2)
 
     def on_test_start(self) -> None:
-        self.test_metrics = self.make_metric_collection()
-        if self.test_baseline and not self.observes_targets:
-            self.baseline_metrics = self.make_metric_collection()
+        def collection(horizons: list[int], per_step: bool = True) -> nn.Module:
+            # unclamped predictions may leave [0, 1] on purpose (model.clamp_predictions)
+            return self.make_metric_collection(
+                horizons=horizons, per_step=per_step, validate_args=self.clamp_predictions
+            )
 
-    def test_step(self, batch: tuple[Tensor, ...], batch_idx: int) -> None:
+        # data.short_test_split: horizons <= data.horizon on the short split (loader 0), the
+        # longer ones on the long split (loader 1), as the study tests T = 5 and T = 15
+        dm = getattr(self.trainer, "datamodule", None) if self._trainer is not None else None
+        two = dm is not None and getattr(dm, "short_test_split", None) is not None
+        short_h = [h for h in self.test_horizons if h <= dm.horizon] if two else []
+        long_h = [h for h in self.test_horizons if h not in short_h]
+        baseline = self.test_baseline and not self.observes_targets
+        self.short_test_metrics = collection(short_h, per_step=False) if short_h else None
+        self.short_baseline_metrics = (
+            collection(short_h, per_step=False) if short_h and baseline else None
+        )
+        self.test_metrics = collection(long_h) if long_h else None
+        self.baseline_metrics = collection(long_h) if long_h and baseline else None
+        self._two_test_loaders = two
+
+    def test_step(self, batch: tuple[Tensor, ...], batch_idx: int, dataloader_idx: int = 0) -> None:
         inputs, target = batch[0], batch[1]
         extra = batch[2] if len(batch) > 2 else None  # evaluation-only channels
+        short = self._two_test_loaders and dataloader_idx == 0
+        metrics = self.short_test_metrics if short else self.test_metrics
+        baseline = self.short_baseline_metrics if short else self.baseline_metrics
+        if metrics is None:
+            return
         future = target.shape[1] - self.context
-        if future < max(self.test_horizons):
+        if future < metrics.frames_needed:
             raise DataError(
                 f"test sequences give {future} future frames but model.test_horizons asks for "
-                f"{max(self.test_horizons)}; set data.test_horizon >= {max(self.test_horizons)}"
+                f"{metrics.frames_needed}; set data.test_horizon >= {metrics.frames_needed}"
             )
         preds, _ = self(inputs, targets=target)
         fut_t = target[:, self.context :]
-        assert self.test_metrics is not None
         sem = None
-        if getattr(self.test_metrics, "needs_semantics", False):
+        if getattr(metrics, "needs_semantics", False):
             full = self.eval_semantics(target, extra)
             sem = None if full is None else full[:, self.context :]
-        self.test_metrics.update(preds[:, self.context - 1 :].clamp(0, 1), fut_t, sem)
-        if self.baseline_metrics is not None:
+        fut_p = preds[:, self.context - 1 :]
+        metrics.update(fut_p.clamp(0, 1) if self.clamp_predictions else fut_p, fut_t, sem)
+        if baseline is not None:
             last = target[:, self.context - 1 : self.context].expand_as(fut_t)
-            self.baseline_metrics.update(last, fut_t, sem)
+            baseline.update(last, fut_t, sem)
 
     def on_test_epoch_end(self) -> None:
         from ogm_lightning.report import build_tables, group_headline
 
-        assert self.test_metrics is not None
         name = "persistence" if self.observes_targets else self.backbone_cfg.name
-        rows = {name: self.test_metrics.compute()}
-        if self.baseline_metrics is not None:
-            rows["persistence"] = self.baseline_metrics.compute()
+        rows = {name: _merged(self.short_test_metrics, self.test_metrics)}
+        if self.baseline_metrics is not None or self.short_baseline_metrics is not None:
+            rows["persistence"] = _merged(self.short_baseline_metrics, self.baseline_metrics)
         table = build_tables(rows)
         self.test_results = rows
         self.test_report = table
@@ -539,3 +571,17 @@ def _to_lists(x: Any) -> Any:
 
 def _to_tuples(x: Any) -> Any:
     return tuple(_to_tuples(v) for v in x) if isinstance(x, list) else x
+
+
+def _merged(short: nn.Module | None, long: nn.Module | None) -> dict[str, Any]:
+    """One collection result from the short-split and long-split collections (either may be
+    ``None``): the union of their horizons, the per-step curves of the long one."""
+    out: dict[str, Any] = {}
+    for part in (short, long):
+        if part is not None:
+            for key, value in part.compute().items():
+                if isinstance(value, dict):
+                    out.setdefault(key, {}).update(value)
+                else:
+                    out[key] = value
+    return out
