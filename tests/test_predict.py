@@ -1,7 +1,7 @@
 """``predict`` through the CLI: predictions streamed into ``<run_dir>/predictions``, any data set.
 
 The slow test measures peak memory of ``test`` and ``predict`` on 100 and on 1000 long
-sequences (peak RSS of the CLI process, ``resource.getrusage``).
+sequences (peak RSS of the CLI process, ``VmHWM``; Linux only).
 """
 
 from __future__ import annotations
@@ -82,12 +82,17 @@ def test_predict_writes_every_sequence_of_a_user_data_set(fitted, tmp_path, caps
 
 
 def _peak_rss_mb(args: list[str], cwd: Path) -> float:
-    """Peak RSS (MB) of one CLI run in a fresh process."""
+    """Peak RSS (MB) of one CLI run in a fresh process: ``VmHWM`` of ``/proc/self/status``.
+
+    Not ``getrusage(RUSAGE_SELF).ru_maxrss``: Linux carries it over ``fork`` + ``exec``, so a
+    child reports at least the test process's own peak.
+    """
     code = (
-        "import resource, sys\n"
+        "import re, sys\n"
         "from ogm_lightning.__main__ import main\n"
         "rc = main(sys.argv[1:])\n"
-        "print('PEAK_RSS_KB', resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)\n"
+        "hwm = re.search(r'VmHWM:\\s+(\\d+) kB', open('/proc/self/status').read()).group(1)\n"
+        "print('PEAK_RSS_KB', hwm)\n"
         "sys.exit(rc)\n"
     )
     env = {**os.environ, "WANDB_MODE": "disabled", "PYTHONWARNINGS": "ignore",
@@ -100,6 +105,7 @@ def _peak_rss_mb(args: list[str], cwd: Path) -> float:
 
 
 @pytest.mark.slow
+@pytest.mark.skipif(not Path("/proc/self/status").exists(), reason="needs Linux /proc")
 def test_test_and_predict_memory_is_flat_in_the_number_of_sequences(fitted, tmp_path):
     _, ckpt = fitted
     peaks: dict[tuple[str, int], float] = {}
