@@ -147,7 +147,8 @@ def grid_to_measure(x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
 def _check_sinkhorn_options(
     blur: object, scaling: object, backend: object, empty: object, loss: str
 ) -> tuple[float, float, str, str]:
-    blur = real_option(blur, "blur", loss, low=0.0, low_open=True, high=MAX_BLUR)
+    # the upper bound (MAX_BLUR, in unit-square units) is checked once the coordinates are known
+    blur = real_option(blur, "blur", loss, low=0.0, low_open=True)
     scaling = real_option(
         scaling, "scaling", loss, low=0.0, high=1.0, low_open=True, high_open=True
     )
@@ -176,6 +177,12 @@ def _per_frame_sinkhorn(
             )
         # positions x N: cost, temperatures and OT values x N^2 (see the module docstring)
         blur, factor = blur / W, float(W * W)
+    if blur > MAX_BLUR:
+        unit = "" if coordinates == "unit" else f" ({blur * W:g} cells on a {W}-cell grid)"
+        raise ConfigError(
+            f"loss 'sinkhorn': blur must be <= {MAX_BLUR:g} (MAX_BLUR, unit-square units), got "
+            f"{blur:g}{unit}: beyond it the kernel is flat over the grid and carries no shape"
+        )
     dtype = torch.promote_types(torch.promote_types(pred.dtype, target.dtype), torch.float32)
     # the log-domain iterations need at least float32 even under mixed precision
     with torch.autocast(device_type=pred.device.type, enabled=False):
