@@ -317,10 +317,13 @@ def test_fit_and_test_with_every_callback_wandb_offline(
     assert {r["run"] for r in rows} == {"predrnnpp", "persistence"}
     assert {r["channel"] for r in rows} == set(task.target_channels)
     study, extra = metric_names("study"), metric_names("extra")
-    assert {r["metric"] for r in rows} == {*study, *extra}
-    assert {r["channel"] for r in rows if r["metric"] in extra} == {"occupancy"}
+    # object recall per class (the semantic heads' channels) and size bucket, per step
+    groups = [f"object_recall/{g}" for g in ("vehicle", "pedestrian", "cyclist")]
+    groups += [f"object_recall/{g}" for g in ("<=4", "5-16", "17-64", ">64")]
+    assert {r["metric"] for r in rows} == {*study, *extra, *groups}
+    assert {r["channel"] for r in rows if r["metric"] not in study} == {"occupancy"}
     assert max(int(r["step"]) for r in rows) == 15
-    assert len(rows) == 2 * (7 * 4 + len(extra)) * 15
+    assert len(rows) == 2 * (7 * 4 + len(extra) + len(groups)) * 15
     assert (media / "reliability_diagram" / "test_T15.png").is_file()
     fit_rows = _read_csv(run / "tables" / "horizon_curves_fit_end.csv")
     assert len(fit_rows) == 2 * 7 * 2 * 15 and {r["metric"] for r in fit_rows} == {"mse", "ap"}

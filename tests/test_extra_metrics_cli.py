@@ -61,6 +61,9 @@ def test_cli_test_prints_both_tables_and_report_joins_them(
     # horizon curves (test end) carry the extra metrics, the reliability diagram is written
     curves = (tables / "horizon_curves_test.csv").read_text()
     assert ",object_recall," in curves and ",ece," in curves
+    assert ",object_recall/pedestrian," in curves and ",object_recall/<=4," in curves
+    run_curves = (tables / "curves.csv").read_text()
+    assert ",object_recall/vehicle," in run_curves
     pngs = list((runs["b"] / "media" / "reliability_diagram").glob("test_T15.png"))
     assert pngs and pngs[0].stat().st_size > 1000
     # `report` joins the extra tables as well

@@ -70,11 +70,19 @@ def write_table(table: MetricTable, directory: str | Path, *, stem: str = TABLE_
 
 
 def curves_csv(results: Mapping[str, Result] | Result) -> str:
-    """Per-step curves as CSV: ``run, channel, metric, step, mean, std, value, n`` (step from 1)."""
+    """Per-step curves as CSV: ``run, channel, metric, step, mean, std, value, n`` (step from 1).
+
+    The per-group curves of a metric (object recall per class and per size bucket) follow the
+    plain curves with ``metric`` written ``"{metric}/{group}"`` (``object_recall/pedestrian``,
+    ``object_recall/<=4``).
+    """
     named: Mapping[str, Result] = {"": results} if "horizons" in results else results  # type: ignore[assignment,dict-item]
     rows: list[list[Any]] = []
     for run, result in named.items():
-        for (ch, m), s in result.get("steps", {}).items():
+        curves = list(result.get("steps", {}).items())
+        for (ch, m), groups in result.get("group_steps", {}).items():
+            curves += [((ch, f"{m}/{g}"), s) for g, s in groups.items()]
+        for (ch, m), s in curves:
             means = [_float(v) for v in s["mean"]]
             stds = [_float(v) for v in s["std"]]
             values = [_float(v) for v in s.get("value", s["mean"])]
