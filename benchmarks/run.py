@@ -239,20 +239,44 @@ def bench_rollout(q: bool) -> list[dict[str, object]]:
 
 
 def bench_metrics(q: bool) -> list[dict[str, object]]:
-    from ogm_lightning.metrics.collection import METRIC_NAMES, OGMMetricCollection
+    """Every registered metric's update (the study's four and the extra ones) on a synthetic
+    evidential batch with vehicles, pedestrians and cyclists; the extra metrics together against
+    Image Similarity; the connected-components backends."""
+    from metrics_extra import connected_components_rows, synthetic_batch
+
+    from ogm_lightning.metrics import build_metric_collection, metric_names
+    from ogm_lightning.metrics.objects import DYNAMIC_CLASSES
 
     b = 2 if q else 16
-    g = torch.Generator().manual_seed(0)
-    preds = torch.rand(b, 15, 1, GRID, GRID, generator=g)
-    target = (torch.rand(b, 15, 1, GRID, GRID, generator=g) > 0.7).float()
-    rows = []
-    for name in METRIC_NAMES:
+    preds, target, sem = synthetic_batch(b, 15, GRID, GRID)
+    preds, target = preds[:, :, None], target[:, :, None]
+    shape = f"({b}, 15, 1, {GRID}, {GRID})"
+    rows: list[dict[str, object]] = []
+    times: dict[str, float] = {}
+    for name in metric_names(None):
         try:
-            metric = OGMMetricCollection(["occupancy"], metrics=[name])
-            t = interleaved({"u": lambda m=metric: m.update(preds, target)}, 1 if q else 3)["u"]
-            rows.append({"metric": name, "shape": f"({b}, 15, 1, 128, 128)", "update s": t})
+            metric = build_metric_collection(
+                ["occupancy"],
+                horizons=(15,),
+                per_step=False,
+                metrics=[name],
+                kernel_options={"object_classes": DYNAMIC_CLASSES},
+            )
+            s = sem if getattr(metric, "needs_semantics", False) else None
+            t = interleaved({"u": lambda m=metric, s=s: m.update(preds, target, s)}, 1 if q else 3)
+            times[name] = t["u"]
+            rows.append({"metric": name, "shape": shape, "update s": t["u"]})
         except Exception as e:  # a metric with other needs is reported, not fatal
             rows.append({"metric": name, "shape": "", "update s": None, "error": repr(e)[:60]})
+    extra = [n for n in metric_names("extra") if n in times]
+    if extra and "is" in times:
+        total = sum(times[n] for n in extra)
+        rows.append({"metric": "extra metrics together", "shape": shape, "update s": total})
+        rows.append(
+            {"metric": "extra together / is", "shape": "ratio", "update s": total / times["is"]}
+        )
+    masks = (sem >= 0.5).reshape(-1, GRID, GRID)
+    rows += connected_components_rows(masks, 1 if q else 3, lambda: None)
     return rows
 
 
