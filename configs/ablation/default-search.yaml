@@ -31,7 +31,9 @@ runs:
       model.lr: 0.01
       model.heads:
         - {name: occupancy, channels: [occupancy], activation: identity, loss: {name: ssim, window_size: 9, form: half}}
-  - name: lr1e-2_wide32
+  - name: lr1e-2_balanced  # class-balanced L1, occupied vs free (Cui et al.); the train split has
+    # ~10^6 occupied and ~10^7 free cells, so beta = 1 - 1e-7 (0.9999 would weight both alike)
     args:
       model.lr: 0.01
-      model.backbone.num_hidden: [32, 32]
+      model.heads:
+        - {name: occupancy, channels: [occupancy], activation: identity, loss: l1, class_balance: 0.9999999}
