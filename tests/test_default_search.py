@@ -1,0 +1,61 @@
+"""configs/ablation/default-search.yaml (docs/results/default_search.md): the runs it lists resolve
+to the settings the results page describes."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+from pathlib import Path
+
+import pytest
+import yaml
+
+from ogm_lightning.ablate import load_ablation
+
+REPO = Path(__file__).resolve().parent.parent
+FILE = REPO / "configs" / "ablation" / "default-search.yaml"
+RUNS = ["base", "lr1e-2", "lr3e-3", "lr1e-2_ssim_l1", "lr1e-2_ssim", "lr1e-2_balanced"]
+
+
+def test_default_search_lists_the_documented_runs() -> None:
+    abl = load_ablation(FILE)
+    assert [r.name for r in abl.runs] == RUNS
+    assert abl.baseline == "base"
+    assert abl.out == Path("runs") / "ablation" / "default-search"
+    doc = (REPO / "docs" / "results" / "default_search.md").read_text()
+    for name in RUNS[:4]:  # the rows run before the page was first committed
+        assert f"| {name} |" in doc
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    ("name", "lr", "loss"),
+    [("base", 1e-3, "l1"), ("lr1e-2_ssim_l1", 1e-2, None), ("lr1e-2_balanced", 1e-2, "l1")],
+)
+def test_default_search_runs_resolve(
+    name: str, lr: float, loss: str | None, tmp_path: Path
+) -> None:
+    """128 steps with the schedule scaled to 90 steps; the run's own lr and loss on top."""
+    abl = load_ablation(FILE, out=tmp_path)
+    run = next(r for r in abl.runs if r.name == name)
+    env = {**os.environ, "WANDB_MODE": "disabled", "PYTHONPATH": str(REPO)}
+    p = subprocess.run(
+        [*abl.fit_command(run), "--print_config"],
+        cwd=REPO,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert p.returncode == 0, p.stderr[-3000:]
+    cfg = yaml.safe_load(p.stdout)
+    assert cfg["trainer"]["max_epochs"] == 8 and cfg["trainer"]["limit_train_batches"] == 16
+    assert cfg["model"]["sampling"]["decay_steps"] == 90
+    assert cfg["model"]["lr"] == lr
+    head = cfg["model"]["heads"][0]
+    if loss is not None:
+        assert head["loss"] == loss or head["loss"].get("name") == loss
+    else:
+        assert set(head["loss"]) == {"ssim", "l1"}
+    if name == "lr1e-2_balanced":
+        assert head["class_balance"] == 0.9999999
