@@ -23,7 +23,7 @@ def test_default_search_lists_the_documented_runs() -> None:
     assert abl.baseline == "base"
     assert abl.out == Path("runs") / "ablation" / "default-search"
     doc = (REPO / "docs" / "results" / "default_search.md").read_text()
-    for name in RUNS[:4]:  # the rows run before the page was first committed
+    for name in RUNS:
         assert f"| {name} |" in doc
 
 
