@@ -57,6 +57,7 @@ class Variant:
 VARIANTS: dict[str, Variant] = {
     "base": Variant(),
     "overfit": Variant(overfit=True),
+    "overfit_lr1e-2": Variant(overfit=True, lr=1e-2),
     "noclip": Variant(clip=None),
     "sigmoid": Variant(activation="sigmoid"),
     "future": Variant(loss_frames="future"),
