@@ -187,8 +187,13 @@ def test_datamodule_batches(tiny_dataset: Path) -> None:
     assert x.dtype == torch.float32 and 0 <= x.min() and x.max() <= 1
     torch.testing.assert_close(x[:, :, 0], y[:, :, 0])
     dm.setup("test")
-    x, y = next(iter(dm.test_dataloader()))
+    # test batches also carry the evaluation-only channels: by default the three dynamic classes
+    # of a data set with semantics, whatever the heads predict
+    x, y, extra = next(iter(dm.test_dataloader()))
     assert x.shape[1] == 20
+    assert dm.eval_channels_in_use == ["vehicle", "pedestrian", "cyclist"]
+    assert extra.shape == (4, 20, 3, 128, 128)
+    torch.testing.assert_close(extra[:, :, 0], y[:, :, 1])  # vehicle: also the second target
 
 
 def test_datamodule_workers_share_the_memmap(tiny_dataset: Path) -> None:
