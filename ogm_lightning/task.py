@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -12,8 +11,10 @@ import torch
 from lightning.pytorch.utilities import rank_zero_warn
 from torch import Tensor, nn
 
+from ogm_lightning import evaluation, rng_state
 from ogm_lightning.channels import OCCUPANCY, channel_indices
-from ogm_lightning.errors import ConfigError, DataError, OGMError
+from ogm_lightning.errors import ConfigError, DataError
+from ogm_lightning.evaluation import merged as _merged
 from ogm_lightning.heads import (
     HeadConfig,
     as_dataclass,
@@ -24,12 +25,20 @@ from ogm_lightning.heads import (
 )
 from ogm_lightning.losses import BCELoss, HeadBalance, head_balance
 from ogm_lightning.metrics import MSE, build_metric_collection, metric_names
-from ogm_lightning.metrics.objects import DYNAMIC_CLASSES, OCCUPIED_CLASS
 from ogm_lightning.metrics.registry import check_metric_names
 from ogm_lightning.models import BackboneConfig, ScheduledSampling, build_network
+from ogm_lightning.nonfinite import (
+    NONFINITE_MODES,
+    NonFiniteLossError,
+    nonfinite_loss_terms,
+    nonfinite_outputs,
+    stop_message,
+    training_where,
+    validation_message,
+)
+from ogm_lightning.rng_state import _to_lists, _to_tuples  # noqa: F401 (re-exported)
 
 LOSS_FRAMES = ("all", "future")
-NONFINITE_MODES = ("stop", "skip")
 
 __all__ = [
     "LOSS_FRAMES",
@@ -39,10 +48,6 @@ __all__ = [
     "OGMTask",
     "build_network",
 ]
-
-
-class NonFiniteLossError(OGMError, FloatingPointError):
-    """A training step produced a NaN/inf prediction, loss or gradient (``on_nonfinite: stop``)."""
 
 
 class OGMTask(L.LightningModule):
@@ -269,35 +274,12 @@ class OGMTask(L.LightningModule):
         return loss
 
     # ------------------------------------------------------------------ non-finite guard
-    def _loss_term(self, i: int) -> str:
-        fn = self.losses[i]
-        terms = getattr(fn, "losses", None)
-        if isinstance(terms, Mapping):
-            return f"{getattr(fn, 'name', type(fn).__name__)}({', '.join(terms)})"
-        return str(getattr(fn, "name", "") or type(fn).__name__)
-
     def _nonfinite_outputs(self, preds: Tensor, logits: Tensor) -> str | None:
-        # one reduction each (a NaN/inf makes the sum non-finite); the heads only on failure
-        if math.isfinite(float(preds.detach().sum())) and math.isfinite(
-            float(logits.detach().sum())
-        ):
-            return None
-        for i, (h, sl) in enumerate(zip(self.head_cfgs, self.head_slices)):
-            for label, x in (("predictions", preds), ("logits", logits)):
-                bad = ~torch.isfinite(x.detach()[:, :, sl])
-                if bool(bad.any()):
-                    return (
-                        f"head {h.name!r} (loss term {self._loss_term(i)}) produced "
-                        f"{int(bad.sum())} non-finite {label}"
-                    )
-        return None  # only a finite sum that overflowed
+        names = [h.name for h in self.head_cfgs]
+        return nonfinite_outputs(preds, logits, names, self.head_slices, self.losses)
 
     def _nonfinite_loss_terms(self, parts: dict[str, Tensor]) -> str:
-        for i, h in enumerate(self.head_cfgs):
-            v = parts.get(h.name)
-            if v is not None and not bool(torch.isfinite(v.detach()).all()):
-                return f"head {h.name!r}, loss term {self._loss_term(i)}: loss = {float(v)}"
-        return "the weighted sum of the heads' finite losses overflowed"
+        return nonfinite_loss_terms(parts, [h.name for h in self.head_cfgs], self.losses)
 
     def _nonfinite_decision(self, bad: bool) -> bool:
         """``bad`` on any rank (one all-reduce per step under DDP, only in ``skip`` mode)."""
@@ -312,13 +294,9 @@ class OGMTask(L.LightningModule):
     def _on_nonfinite(self, problem: str, batch_idx: int) -> None:
         step = self.global_step
         epoch = self.current_epoch if self._trainer is not None else 0
-        where = f"training step {step} (epoch {epoch}, batch {batch_idx})"
+        where = training_where(step, epoch, batch_idx)
         if self.on_nonfinite == "stop":
-            raise NonFiniteLossError(
-                f"non-finite value at {where}: {problem}. Stopped before the optimiser step; the "
-                f"checkpoints written so far are from finite steps. Lower model.lr, set "
-                f"trainer.gradient_clip_val, or set model.on_nonfinite: skip"
-            )
+            raise NonFiniteLossError(stop_message(where, problem))
         self.nonfinite_skipped += 1
         self.log("train/nonfinite_skipped", float(self.nonfinite_skipped))
         rank_zero_warn(f"skipped {where}: {problem} ({self.nonfinite_skipped} skipped so far)")
@@ -343,13 +321,7 @@ class OGMTask(L.LightningModule):
         preds, logits = self(inputs, targets=target)
         problem = self._nonfinite_outputs(preds, logits)
         if problem is not None:
-            # the free rollout overflows where teacher-forced training steps did not
-            where = f"validation after training step {self.global_step} (batch {batch_idx})"
-            raise NonFiniteLossError(
-                f"non-finite value in {where}: {problem}. The weights diverged; the "
-                f"checkpoints written before this validation are the last good ones. Lower "
-                f"model.lr or set trainer.gradient_clip_val"
-            )
+            raise NonFiniteLossError(validation_message(self.global_step, batch_idx, problem))
         loss, parts = self.compute_loss(preds, logits, target[:, 1:])
         self._log_loss("val", loss, parts, inputs.shape[0], sync_dist=True)
         k = self.target_channels.index(OCCUPANCY) if OCCUPANCY in self.target_channels else 0
@@ -381,17 +353,7 @@ class OGMTask(L.LightningModule):
         """
         dm = getattr(self.trainer, "datamodule", None) if self._trainer is not None else None
         eval_names = list(getattr(dm, "eval_channels_in_use", []) or [])
-        classes, places = [], []
-        for c in DYNAMIC_CLASSES:
-            if c in self.target_channels:
-                classes.append(c)
-                places.append(("target", self.target_channels.index(c)))
-            elif c in eval_names:
-                classes.append(c)
-                places.append(("eval", eval_names.index(c)))
-        if not classes:
-            return (OCCUPIED_CLASS,), []
-        return tuple(classes), places
+        return evaluation.semantic_source(self.target_channels, eval_names)
 
     def make_metric_collection(
         self, metrics: list[str] | None = None, horizons: list[int] | None = None, **kwargs: Any
@@ -412,18 +374,7 @@ class OGMTask(L.LightningModule):
         """``(B, T, K, H, W)`` ground truth of :meth:`semantic_source`'s classes, from the target
         ``(B, T, C_target, H, W)`` and the evaluation-only channels ``extra`` (or ``None``)."""
         _, places = self.semantic_source()
-        if not places:
-            return None
-        parts = []
-        for where, i in places:
-            src = target if where == "target" else extra
-            if src is None:
-                raise DataError(
-                    "test batches carry no evaluation-only channels, but object recall needs "
-                    f"them ({where} channel {i}); use OGMDataModule's test loader"
-                )
-            parts.append(src[:, :, i])
-        return torch.stack(parts, dim=2)
+        return evaluation.eval_semantics(places, target, extra)
 
     def on_test_start(self) -> None:
         def collection(horizons: list[int], per_step: bool = True) -> nn.Module:
@@ -517,41 +468,14 @@ class OGMTask(L.LightningModule):
 
     # ------------------------------------------------------------------ resume: random state
     def on_save_checkpoint(self, checkpoint: dict[str, Any]) -> None:
-        """Store the global random states (Python, NumPy, torch CPU and CUDA) in the checkpoint.
-
-        Lightning restores weights, optimiser, schedulers and loop counters, not the random
-        state; the scheduled-sampling masks and the train loader's shuffle draw from torch's
-        global generator, so without it a resumed run would diverge from an uninterrupted one.
-        Stored as tensors and plain values (the checkpoint stays weights-only loadable).
-        """
-        import random
-
-        import numpy as np
-
-        kind, keys, pos, has_gauss, gauss = np.random.get_state()  # noqa: NPY002 (the global one)
-        checkpoint["ogm_rng"] = {
-            "python": _to_lists(random.getstate()),
-            "numpy": [str(kind), torch.from_numpy(keys.astype(np.int64)), pos, has_gauss, gauss],
-            "torch": torch.get_rng_state(),
-            "cuda": torch.cuda.get_rng_state_all() if torch.cuda.is_available() else [],
-        }
+        """Store the global random states in the checkpoint (:func:`ogm_lightning.rng_state.capture`)."""
+        checkpoint["ogm_rng"] = rng_state.capture()
 
     def on_load_checkpoint(self, checkpoint: dict[str, Any]) -> None:
         """Restore what :meth:`on_save_checkpoint` stored (older checkpoints: nothing)."""
-        import random
-
-        import numpy as np
-
         state = checkpoint.get("ogm_rng")
-        if not state:
-            return
-        random.setstate(_to_tuples(state["python"]))
-        kind, keys, pos, has_gauss, gauss = state["numpy"]
-        np.random.set_state((kind, keys.numpy().astype(np.uint32), pos, has_gauss, gauss))  # noqa: NPY002
-        torch.set_rng_state(state["torch"])
-        if state["cuda"] and torch.cuda.is_available():
-            if len(state["cuda"]) == torch.cuda.device_count():
-                torch.cuda.set_rng_state_all(state["cuda"])
+        if state:
+            rng_state.restore(state)
 
     # ------------------------------------------------------------------ optimiser
     def configure_optimizers(self):
@@ -563,25 +487,3 @@ class OGMTask(L.LightningModule):
             return opt
         sched = torch.optim.lr_scheduler.ExponentialLR(opt, gamma=self.lr_decay)
         return {"optimizer": opt, "lr_scheduler": {"scheduler": sched, "interval": "epoch"}}
-
-
-def _to_lists(x: Any) -> Any:
-    return [_to_lists(v) for v in x] if isinstance(x, (tuple, list)) else x
-
-
-def _to_tuples(x: Any) -> Any:
-    return tuple(_to_tuples(v) for v in x) if isinstance(x, list) else x
-
-
-def _merged(short: nn.Module | None, long: nn.Module | None) -> dict[str, Any]:
-    """One collection result from the short-split and long-split collections (either may be
-    ``None``): the union of their horizons, the per-step curves of the long one."""
-    out: dict[str, Any] = {}
-    for part in (short, long):
-        if part is not None:
-            for key, value in part.compute().items():
-                if isinstance(value, dict):
-                    out.setdefault(key, {}).update(value)
-                else:
-                    out[key] = value
-    return out
