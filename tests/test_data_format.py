@@ -411,3 +411,22 @@ def test_split_frames_one_definition(tiny_dataset: Path) -> None:
     assert [dm.stage_frames(s) for s in ("fit", "validate", "test", "predict")] == [5, 5, 7, 7]
     assert all(C.split_frames(dm, s) == dm.split_frames(s) for s in ("train", "test_long"))
     assert len(dm.train_dataloader().dataset[0][0]) == 5
+
+
+def test_open_npy_names_the_file_and_where_it_is_declared(tmp_path):
+    from ogm_lightning.data.format import open_npy
+
+    good = tmp_path / "a.npy"
+    np.save(good, np.arange(6, dtype=np.uint8).reshape(2, 3))
+    arr = open_npy(good, declared_in="M as arrays.a")
+    assert isinstance(arr, np.memmap) and arr.tolist() == [[0, 1, 2], [3, 4, 5]]
+    with pytest.raises(DataError, match=r"b\.npy: missing \(listed in M as arrays\.b\)"):
+        open_npy(tmp_path / "b.npy", declared_in="M as arrays.b")
+    cut = tmp_path / "cut.npy"
+    cut.write_bytes(good.read_bytes()[:-3])
+    with pytest.raises(DataError, match="cut.npy: cannot be memory-mapped, the file is truncated"):
+        open_npy(cut, declared_in="M")
+    junk = tmp_path / "junk.npy"
+    junk.write_bytes(b"not an array at all")
+    with pytest.raises(DataError, match="junk.npy: cannot be memory-mapped"):
+        open_npy(junk, declared_in="M")

@@ -315,6 +315,28 @@ class NpyRows:
         return np.frombuffer(buf, dtype=self.dtype).reshape(shape)
 
 
+def open_npy(path: Path, *, declared_in: str) -> np.ndarray:
+    """Memory-map the ``.npy`` file ``path`` read-only (any dtype and shape; callers check them).
+
+    ``declared_in`` says where the file is listed, for the messages (e.g.
+    ``"DIR/manifest.json for split 'train'"``).
+
+    Raises:
+        DataError: the file is missing, truncated / corrupt, or not a ``.npy`` array.
+    """
+    if not path.is_file():
+        raise DataError(f"{path}: missing (listed in {declared_in})")
+    try:
+        return np.load(path, mmap_mode="r", allow_pickle=False)
+    except ValueError as e:
+        # numpy raises ValueError for truncated files ("cannot mmap" / "size mismatch")
+        raise DataError(
+            f"{path}: cannot be memory-mapped, the file is truncated or corrupt ({e})"
+        ) from None
+    except OSError as e:
+        raise DataError(f"{path}: not a .npy array ({e})") from None
+
+
 def open_split(manifest: Manifest, split: str) -> np.ndarray:
     """Memory-map ``split`` read-only and check its header against the manifest.
 
@@ -330,23 +352,13 @@ def open_split(manifest: Manifest, split: str) -> np.ndarray:
         )
     info = manifest.splits[split]
     path = manifest.split_path(split)
-    if not path.is_file():
-        raise DataError(f"{path}: missing (listed in {manifest.path} for split {split!r})")
     expected = (
         info.num_sequences,
         info.sequence_length,
         len(manifest.channels),
         *manifest.grid_shape,
     )
-    try:
-        arr = np.load(path, mmap_mode="r", allow_pickle=False)
-    except ValueError as e:
-        # numpy raises ValueError for truncated files ("cannot mmap" / "size mismatch")
-        raise DataError(
-            f"{path}: cannot be memory-mapped, the file is truncated or corrupt ({e})"
-        ) from None
-    except OSError as e:
-        raise DataError(f"{path}: not a .npy array ({e})") from None
+    arr = open_npy(path, declared_in=f"{manifest.path} for split {split!r}")
     if arr.dtype != np.uint8:
         raise DataError(f"{path}: dtype {arr.dtype}, expected uint8 as declared in {manifest.path}")
     if tuple(arr.shape) != expected:

@@ -46,6 +46,7 @@ from typing import Any
 import numpy as np
 
 from ogm_lightning.channels import CHANNELS, STORAGE_SCALE
+from ogm_lightning.data.format import open_npy
 from ogm_lightning.errors import DataError
 
 PREDICTIONS_KIND = "predictions"
@@ -600,16 +601,7 @@ def load_predictions_manifest(root: str | os.PathLike) -> PredictionsManifest:
 def _open_array(manifest: PredictionsManifest, name: str) -> np.ndarray:
     info = manifest.arrays[name]
     path = manifest.root / info.file
-    if not path.is_file():
-        raise DataError(f"{path}: missing (listed in {manifest.path} as arrays.{name})")
-    try:
-        arr = np.load(path, mmap_mode="r", allow_pickle=False)
-    except ValueError as e:
-        raise DataError(
-            f"{path}: cannot be memory-mapped, the file is truncated or corrupt ({e})"
-        ) from None
-    except OSError as e:
-        raise DataError(f"{path}: not a .npy array ({e})") from None
+    arr = open_npy(path, declared_in=f"{manifest.path} as arrays.{name}")
     if arr.dtype != np.dtype(info.dtype):
         raise DataError(
             f"{path}: dtype {arr.dtype}, expected {info.dtype} as declared in {manifest.path}"
