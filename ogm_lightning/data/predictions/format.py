@@ -1,0 +1,303 @@
+"""The predictions format: its constants, manifest dataclasses, value encoding and manifest loading.
+
+See :mod:`ogm_lightning.data.predictions` for the layout and precision.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ogm_lightning.channels import CHANNELS, STORAGE_SCALE
+from ogm_lightning.errors import DataError
+
+PREDICTIONS_KIND = "predictions"
+PREDICTIONS_FORMAT_VERSION = 1
+MANIFEST = "manifest.json"
+PARTIAL_SUFFIX = ".partial"
+
+PREDS_DTYPE = "float16"
+PREDS_SCALE = 1.0
+PREDS_MAX_ERROR = 2.0**-12
+"""Largest absolute error of a probability in [0, 1] after the float16 round trip."""
+FRAMES_DTYPE = "uint8"
+FRAMES_SCALE = STORAGE_SCALE
+FRAMES_MAX_ERROR = 0.5 / STORAGE_SCALE
+"""Largest absolute error of a target / context value in [0, 1] (0 for values read from a data
+set, which are multiples of ``1 / 254`` already)."""
+
+ARRAYS: tuple[str, ...] = ("preds", "target", "context")
+_DTYPES = {"preds": PREDS_DTYPE, "target": FRAMES_DTYPE, "context": FRAMES_DTYPE}
+_SCALES = {"preds": PREDS_SCALE, "target": float(FRAMES_SCALE), "context": float(FRAMES_SCALE)}
+
+
+@dataclass
+class ArrayInfo:
+    """One stored array: ``file`` inside the directory, ``dtype``, ``scale`` (value = stored /
+    scale) and ``shape``."""
+
+    file: str
+    dtype: str
+    scale: float
+    shape: tuple[int, ...]
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "file": self.file,
+            "dtype": self.dtype,
+            "scale": self.scale,
+            "shape": list(self.shape),
+        }
+
+
+@dataclass
+class PredictionsManifest:
+    """Parsed ``manifest.json`` of a predictions directory (see the module docstring).
+
+    Attributes:
+        root: the directory.
+        num_sequences: ``N``, rows of every array.
+        channels: names of the predicted channels (axis C of ``preds`` and ``target``).
+        context: observed frames per sequence (``τ``).
+        horizon: predicted frames per sequence.
+        grid_shape: ``(H, W)``.
+        arrays: ``{"preds": ArrayInfo, "target": ArrayInfo[, "context": ArrayInfo]}``.
+        context_channels: channels of ``context`` (the model's inputs), ``None`` without it.
+        source: where the sequences came from, e.g. ``{"root": "/data/x", "split": "test_long"}``.
+        complete: ``True`` once every sequence was written (the writer sets it last).
+        extra: free-form metadata (model class, checkpoint, …).
+    """
+
+    root: Path
+    num_sequences: int
+    channels: tuple[str, ...]
+    context: int
+    horizon: int
+    grid_shape: tuple[int, int]
+    arrays: dict[str, ArrayInfo]
+    context_channels: tuple[str, ...] | None = None
+    source: dict[str, Any] = field(default_factory=dict)
+    complete: bool = True
+    format_version: int = PREDICTIONS_FORMAT_VERSION
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def path(self) -> Path:
+        return self.root / MANIFEST
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "kind": PREDICTIONS_KIND,
+            "format_version": self.format_version,
+            "complete": self.complete,
+            "num_sequences": self.num_sequences,
+            "channels": list(self.channels),
+            "context_channels": (
+                list(self.context_channels) if self.context_channels is not None else None
+            ),
+            "context": self.context,
+            "horizon": self.horizon,
+            "grid_shape": list(self.grid_shape),
+            "arrays": {k: v.to_json() for k, v in self.arrays.items()},
+            "source": self.source,
+            **({"extra": self.extra} if self.extra else {}),
+        }
+
+
+def _expected_shapes(
+    n: int, context: int, horizon: int, channels: Sequence[str], ctx_channels, grid
+) -> dict[str, tuple[int, ...]]:
+    shapes = {
+        "preds": (n, horizon, len(channels), *grid),
+        "target": (n, horizon, len(channels), *grid),
+    }
+    if ctx_channels is not None:
+        shapes["context"] = (n, context, len(ctx_channels), *grid)
+    return shapes
+
+
+def _check_names(names: Sequence[str], where: str) -> tuple[str, ...]:
+    names = tuple(names)
+    unknown = [c for c in names if c not in CHANNELS]
+    if not names or unknown:
+        raise DataError(f"{where}: unknown channel names {unknown}; valid: {list(CHANNELS)}")
+    return names
+
+
+def _as_numpy(x: Any) -> np.ndarray:
+    """A torch tensor or array-like as a numpy array on the CPU (no copy where possible)."""
+    if hasattr(x, "detach"):
+        x = x.detach()
+        if x.is_floating_point() and x.element_size() < 4:
+            x = x.float()  # bfloat16 has no numpy dtype
+        x = x.cpu().numpy()
+    return np.asarray(x)
+
+
+def encode(name: str, values: np.ndarray) -> np.ndarray:
+    """Values in [0, 1] → the stored dtype of array ``name`` (``preds``: float16, else uint8).
+
+    Non-finite predictions are stored as they are (drawn magenta by the viewers and counted by
+    :func:`validate_predictions`); out-of-range predictions are stored unclipped, so the file shows
+    what the model produced.
+    """
+    if name == "preds":
+        return values.astype(np.float16)
+    clipped = np.clip(np.nan_to_num(values, nan=0.0), 0.0, 1.0)
+    return np.rint(clipped * FRAMES_SCALE).astype(np.uint8)
+
+
+def decode(name: str, stored: np.ndarray, scale: float | None = None) -> np.ndarray:
+    """Stored values of array ``name`` → float32 values (``stored / scale``)."""
+    s = _SCALES[name] if scale is None else scale
+    out = np.asarray(stored, dtype=np.float32)
+    return out if s == 1.0 else out / np.float32(s)
+
+
+# --------------------------------------------------------------------------- reading
+def manifest_kind(root: str | os.PathLike) -> str:
+    """``"predictions"`` or ``"dataset"``: the ``kind`` of ``root/manifest.json`` (a data set's
+    manifest has no ``kind`` field).
+
+    Raises:
+        DataError: ``root`` or its manifest is missing or not a JSON object.
+    """
+    raw = _read_json(Path(root))
+    kind = raw.get("kind", "dataset")
+    if kind not in ("dataset", PREDICTIONS_KIND):
+        raise DataError(
+            f"{Path(root) / MANIFEST}: field 'kind' is {kind!r}; expected 'dataset' or 'predictions'"
+        )
+    return str(kind)
+
+
+def _read_json(root: Path) -> dict[str, Any]:
+    if not root.exists():
+        raise DataError(f"{root}: directory does not exist")
+    if not root.is_dir():
+        raise DataError(f"{root}: is not a directory (expected a directory with {MANIFEST})")
+    path = root / MANIFEST
+    if not path.is_file():
+        partial = root.with_name(f".{root.name}{PARTIAL_SUFFIX}")
+        hint = f" ({partial} holds an unfinished predict run)" if partial.exists() else ""
+        raise DataError(f"{path}: missing; {root} is not an ogm_lightning directory{hint}")
+    try:
+        raw = json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise DataError(f"{path}: not valid JSON ({e})") from None
+    if not isinstance(raw, dict):
+        raise DataError(f"{path}: expected a JSON object at the top level")
+    return raw
+
+
+def _field(obj: Mapping[str, Any], key: str, typ: type | tuple[type, ...], where: str) -> Any:
+    if key not in obj:
+        raise DataError(f"{where}: missing field {key!r}")
+    val = obj[key]
+    if isinstance(val, bool) and typ is not bool or not isinstance(val, typ):
+        types = typ if isinstance(typ, tuple) else (typ,)
+        name = " or ".join(t.__name__ for t in types)
+        raise DataError(f"{where}: field {key!r} should be {name}, got {val!r}")
+    return val
+
+
+def load_predictions_manifest(root: str | os.PathLike) -> PredictionsManifest:
+    """Read and check ``root/manifest.json`` of a predictions directory (fields, not arrays).
+
+    Raises:
+        DataError: naming the manifest and the field: missing directory or manifest, not JSON,
+            ``kind`` not ``predictions``, unknown format version, ``complete`` not true, missing or
+            mistyped fields, unknown channels, array entries whose dtype, scale or shape disagree
+            with the format.
+    """
+    root = Path(root)
+    raw = _read_json(root)
+    where = str(root / MANIFEST)
+    kind = raw.get("kind", "dataset")
+    if kind != PREDICTIONS_KIND:
+        raise DataError(f"{where}: field 'kind' is {kind!r}; expected {PREDICTIONS_KIND!r}")
+    version = _field(raw, "format_version", int, where)
+    if version != PREDICTIONS_FORMAT_VERSION:
+        raise DataError(
+            f"{where}: format_version {version} is not supported (expected {PREDICTIONS_FORMAT_VERSION})"
+        )
+    if _field(raw, "complete", bool, where) is not True:
+        raise DataError(f"{where}: field 'complete' is false; the predict run did not finish")
+    n = _field(raw, "num_sequences", int, where)
+    context = _field(raw, "context", int, where)
+    horizon = _field(raw, "horizon", int, where)
+    if n < 1 or context < 0 or horizon < 1:
+        raise DataError(
+            f"{where}: need num_sequences >= 1, context >= 0, horizon >= 1; "
+            f"got {n}, {context}, {horizon}"
+        )
+    channels = _check_names(_field(raw, "channels", list, where), f"{where}: field 'channels'")
+    ctx_raw = raw.get("context_channels")
+    ctx_channels = (
+        _check_names(ctx_raw, f"{where}: field 'context_channels'") if ctx_raw is not None else None
+    )
+    if ctx_raw is not None and not isinstance(ctx_raw, list):
+        raise DataError(f"{where}: field 'context_channels' should be a list or null")
+    grid = _field(raw, "grid_shape", list, where)
+    if len(grid) != 2 or not all(
+        isinstance(g, int) and not isinstance(g, bool) and g > 0 for g in grid
+    ):
+        raise DataError(f"{where}: field 'grid_shape' should be [H, W] positive ints, got {grid}")
+    grid_shape = (grid[0], grid[1])
+    expected = _expected_shapes(n, context, horizon, channels, ctx_channels, grid_shape)
+    arrays_raw = _field(raw, "arrays", dict, where)
+    unknown = sorted(set(arrays_raw) - set(ARRAYS))
+    if unknown:
+        raise DataError(f"{where}: arrays {unknown} are unknown; valid: {list(ARRAYS)}")
+    arrays: dict[str, ArrayInfo] = {}
+    for name, shape in expected.items():
+        w = f"{where}: arrays.{name}"
+        if name not in arrays_raw:
+            raise DataError(f"{w}: missing")
+        info = arrays_raw[name]
+        if not isinstance(info, dict):
+            raise DataError(f"{w}: expected an object")
+        f = _field(info, "file", str, w)
+        if Path(f).name != f:
+            raise DataError(f"{w}: file {f!r} must be a plain file name inside {root}")
+        dtype = _field(info, "dtype", str, w)
+        if dtype != _DTYPES[name]:
+            raise DataError(f"{w}: dtype {dtype!r}; expected {_DTYPES[name]!r}")
+        scale = float(_field(info, "scale", (int, float), w))
+        if scale != _SCALES[name]:
+            raise DataError(f"{w}: scale {scale!r}; expected {_SCALES[name]!r}")
+        got = tuple(_field(info, "shape", list, w))
+        if got != shape:
+            raise DataError(
+                f"{w}: shape {list(got)} disagrees with num_sequences, frames, channels and "
+                f"grid_shape (expected {list(shape)})"
+            )
+        arrays[name] = ArrayInfo(f, dtype, scale, shape)
+    if "context" in arrays_raw and "context" not in expected:
+        raise DataError(f"{where}: arrays.context is listed but context_channels is null")
+    source = raw.get("source", {})
+    if not isinstance(source, dict):
+        raise DataError(f"{where}: field 'source' should be an object")
+    extra = raw.get("extra", {})
+    if not isinstance(extra, dict):
+        raise DataError(f"{where}: field 'extra' should be an object")
+    return PredictionsManifest(
+        root=root,
+        num_sequences=n,
+        channels=channels,
+        context=context,
+        horizon=horizon,
+        grid_shape=grid_shape,
+        arrays=arrays,
+        context_channels=ctx_channels,
+        source=source,
+        complete=True,
+        format_version=version,
+        extra=extra,
+    )
