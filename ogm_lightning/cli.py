@@ -20,6 +20,16 @@ from lightning.pytorch.callbacks import ModelCheckpoint
 from lightning.pytorch.cli import LightningArgumentParser, LightningCLI
 
 from ogm_lightning.callbacks.wandb_config import OGMSaveConfigCallback
+from ogm_lightning.cli_checks import (  # noqa: F401 (_plain, _set_dotted: re-exported)
+    EVAL_ONLY_MODEL_ARGS,
+    _get_dotted,
+    _plain,
+    _set_dotted,
+    _unpadded_eval_loaders,
+    explicit_model_keys,
+    explicit_model_values,
+    reconcile_model_flags,
+)
 from ogm_lightning.data.datamodule import OGMDataModule
 from ogm_lightning.errors import ConfigError
 from ogm_lightning.resources import resolve_config, shipped_configs_dir
@@ -118,22 +128,9 @@ class OGMCLI(LightningCLI):
         if summary is None:
             return
         keys = explicit_model_keys(sys.argv[1:])
-        before = {k: copy.deepcopy(_get_dotted(self.config[sub].model, k)) for k in keys}
+        before = explicit_model_values(self.config[sub].model, keys)
         super()._parse_ckpt_path()
-        model = self.config[sub].model
-        for key in keys:
-            after = _get_dotted(model, key)
-            if _plain(after) == _plain(before[key]):
-                continue
-            if sub != "fit" and key.split(".")[0] in EVAL_ONLY_MODEL_ARGS:
-                _set_dotted(model, key, before[key])
-                continue
-            raise ConfigError(
-                f"--model.{key} {json.dumps(_plain(before[key]))} differs from the value "
-                f"{json.dumps(_plain(after))} stored in the checkpoint {ckpt_path}; the "
-                f"checkpoint's value wins (its weights were trained with it). Drop the flag, or "
-                f"train a new model without --ckpt_path"
-            )
+        reconcile_model_flags(sub, self.config[sub].model, before, ckpt_path)
 
     def before_instantiate_classes(self) -> None:
         cfg = self.config[self.subcommand] if self.subcommand else self.config
@@ -242,103 +239,6 @@ class OGMCLI(LightningCLI):
         if best:
             print(f"best checkpoint: {best}")
         print(f"run directory: {self.run_dir}")
-
-
-def _unpadded_eval_loaders(trainer: Any, datamodule: Any) -> None:
-    """Give ``datamodule``'s val/test loaders a sampler that splits, never pads, across ranks.
-
-    Each rank evaluates a disjoint part of the split and every sequence exactly once (ranks may
-    get one sequence more or less); the metrics' sum states then reduce to the one-process
-    values. With one process the loaders are left as they are.
-    """
-    from lightning.pytorch.overrides.distributed import UnrepeatedDistributedSampler
-    from torch.utils.data import DataLoader
-
-    def unpadded(loader: Any) -> Any:
-        if trainer.world_size <= 1 or not isinstance(loader, DataLoader):
-            return loader
-        sampler = UnrepeatedDistributedSampler(
-            loader.dataset,
-            num_replicas=trainer.world_size,
-            rank=trainer.global_rank,
-            shuffle=False,
-        )
-        return DataLoader(
-            loader.dataset,
-            batch_size=loader.batch_size,
-            sampler=sampler,
-            num_workers=loader.num_workers,
-            collate_fn=loader.collate_fn,
-            pin_memory=loader.pin_memory,
-            drop_last=False,
-            persistent_workers=loader.persistent_workers if loader.num_workers > 0 else False,
-        )
-
-    for name in ("val_dataloader", "test_dataloader"):
-        original = getattr(datamodule, name)
-
-        def wrapped(original: Any = original) -> Any:
-            loaders = original()
-            if isinstance(loaders, (list, tuple)):
-                return type(loaders)(unpadded(x) for x in loaders)
-            return unpadded(loaders)
-
-        setattr(datamodule, name, wrapped)
-
-
-#: model arguments that only change how a trained model is evaluated: given with ``--ckpt_path``
-#: to ``validate``/``test``/``predict`` they are applied, not overridden by the checkpoint's
-EVAL_ONLY_MODEL_ARGS = ("test_horizons", "test_baseline", "ap_thresholds")
-
-
-def explicit_model_keys(argv: list[str]) -> list[str]:
-    """The dotted keys of the ``--model.X`` flags in ``argv`` (``backbone.num_hidden``)."""
-    keys: list[str] = []
-    for arg in argv:
-        if arg.startswith("--model."):
-            key = arg[len("--model.") :].partition("=")[0]
-            for suffix in (".init_args", ".class_path"):
-                key = key.replace(suffix, "")
-            if key and key not in keys:
-                keys.append(key)
-    return keys
-
-
-def _get_dotted(node: Any, key: str) -> Any:
-    for part in key.split("."):
-        if node is None:
-            return None
-        if hasattr(node, "init_args") and not hasattr(node, part) and node.init_args is not None:
-            node = node.init_args
-        node = node.get(part) if hasattr(node, "get") else getattr(node, part, None)
-    return node
-
-
-def _set_dotted(node: Any, key: str, value: Any) -> None:
-    *parents, last = key.split(".")
-    for part in parents:
-        node = node.get(part) if hasattr(node, "get") else getattr(node, part)
-        if hasattr(node, "init_args") and node.init_args is not None and part != "init_args":
-            node = node.init_args if not hasattr(node, last) else node
-    node[last] = value
-
-
-def _plain(value: Any) -> Any:
-    """A comparable plain form of a parsed value (Namespaces and dataclasses become dicts)."""
-    import dataclasses
-
-    from jsonargparse import Namespace
-
-    if isinstance(value, Namespace):
-        value = value.as_dict()
-    if dataclasses.is_dataclass(value) and not isinstance(value, type):
-        value = dataclasses.asdict(value)
-    if isinstance(value, dict):
-        value = value.get("init_args", value) if "class_path" in value else value
-        return {k: _plain(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_plain(v) for v in value]
-    return value
 
 
 def _load_yaml(path: Path) -> Any:
