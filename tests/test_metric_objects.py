@@ -3,15 +3,13 @@
 from __future__ import annotations
 
 import math
-import os
-import socket
 from collections import deque
 from pathlib import Path
 
 import pytest
 import torch
 import torch.distributed as dist
-import torch.multiprocessing as mp
+from ddp_harness import on_two_ranks
 
 from ogm_lightning.errors import ConfigError, ShapeError
 from ogm_lightning.metrics.blur import BlurShare, CertainEntropy
@@ -292,33 +290,15 @@ def run(metrics, preds, occ, sem):
     return {name: metric.compute() for name, metric in metrics.items()}
 
 
-def _worker(rank: int, world: int, port: int, out: str) -> None:
-    os.environ.setdefault("OMP_NUM_THREADS", "1")
-    torch.set_num_threads(1)
-    dist.init_process_group(
-        "gloo", init_method=f"tcp://127.0.0.1:{port}", rank=rank, world_size=world
-    )
-    try:
-        preds, occ, sem = make_data()
-        part = slice(0, 3) if rank == 0 else slice(3, None)
-        result = run(build_all(), preds[part], occ[part], sem[part])
-        if rank == 0:
-            torch.save(result, out)
-    finally:
-        dist.destroy_process_group()
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+def _rank_result(rank: int) -> dict:
+    preds, occ, sem = make_data()
+    part = slice(0, 3) if rank == 0 else slice(3, None)
+    return run(build_all(), preds[part], occ[part], sem[part])
 
 
 @pytest.mark.skipif(not dist.is_available(), reason="torch.distributed not available")
 def test_two_processes_equal_one(tmp_path: Path) -> None:
-    out = tmp_path / "rank0.pt"
-    mp.spawn(_worker, args=(2, _free_port(), str(out)), nprocs=2, join=True)
-    ddp = torch.load(out, weights_only=False)
+    ddp = on_two_ranks(_rank_result, tmp_path)
     single = run(build_all(), *make_data())
     torch.testing.assert_close(ddp, single, rtol=1e-9, atol=1e-12, equal_nan=True)
     assert single["recall_sem"]["n"] == 4  # the empty sequence entered neither
