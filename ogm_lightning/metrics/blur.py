@@ -29,38 +29,36 @@ from ogm_lightning.metrics.functional_objects import blur_counts, entropy_sums
 from ogm_lightning.metrics.grid_metrics import SequenceStatMetric
 
 
-class BlurShareStats(StatKernel):
-    """``[certain cells predicted unknown, certain cells]`` per grid."""
+class _CertainCellRatio(StatKernel):
+    """``[numerator, certain cells]`` per grid from ``sums(preds, target, thresholds)``; the value
+    is their ratio (0 / 0 = NaN: no certain cell)."""
 
-    name = "blur"
     size = 2
     higher_is_better = False
+    sums: Any = None
 
     def __init__(self, thresholds: tuple[float, float] = OCCUPANCY_THRESHOLDS) -> None:
         self.thresholds = thresholds
 
     def grid_stats(self, preds: Tensor, target: Tensor) -> Tensor:
-        return blur_counts(preds, target, self.thresholds)
-
-    def reduce(self, stats: Tensor) -> Tensor:
-        return _ratio(stats)  # 0 / 0 = NaN: no certain cell
-
-
-class CertainEntropyStats(StatKernel):
-    """``[sum of the binary entropy (bits) of preds on certain cells, certain cells]`` per grid."""
-
-    name = "entropy"
-    size = 2
-    higher_is_better = False
-
-    def __init__(self, thresholds: tuple[float, float] = OCCUPANCY_THRESHOLDS) -> None:
-        self.thresholds = thresholds
-
-    def grid_stats(self, preds: Tensor, target: Tensor) -> Tensor:
-        return entropy_sums(preds, target, self.thresholds)
+        return type(self).sums(preds, target, self.thresholds)
 
     def reduce(self, stats: Tensor) -> Tensor:
         return _ratio(stats)
+
+
+class BlurShareStats(_CertainCellRatio):
+    """``[certain cells predicted unknown, certain cells]`` per grid."""
+
+    name = "blur"
+    sums = staticmethod(blur_counts)
+
+
+class CertainEntropyStats(_CertainCellRatio):
+    """``[sum of the binary entropy (bits) of preds on certain cells, certain cells]`` per grid."""
+
+    name = "entropy"
+    sums = staticmethod(entropy_sums)
 
 
 class BlurShare(SequenceStatMetric):
