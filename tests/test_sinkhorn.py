@@ -180,6 +180,64 @@ def test_128_grid_small_blur_is_stable():
     assert _rel(v32.double(), v64.detach()) < 1e-3
 
 
+def _lse_brute(h: torch.Tensor, alpha: float, dim: int) -> torch.Tensor:
+    """float64 ``logsumexp_j(h_j - alpha (i - j)^2)`` along ``dim``, materialising every term."""
+    x = h.double().movedim(dim, -1)
+    t = torch.arange(x.shape[-1], dtype=torch.float64)
+    out = torch.logsumexp(x[..., None, :] - alpha * (t[:, None] - t[None, :]).square(), dim=-1)
+    return out.movedim(-1, dim)
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_every_lse_method_matches_brute_force_rows_and_columns(dtype):
+    # the four evaluations of the 1-D soft-min (GEMM in float32 / float64, tilted float64 tiles,
+    # dense rows) against a float64 log-sum-exp over all terms, on potentials shaped like those of
+    # the annealing (quadratic bowls of depth ~C/eps) with empty rows (-inf) and empty frames.
+    # Tolerance: 2 float32 ulps of the magnitude (the float32 dense path's own rounding).
+    from ogm_lightning.losses.sinkhorn_solver import _lse, _lse_method
+
+    g = torch.Generator().manual_seed(11)
+    n, length, width = 3, 128, 40
+    seen = set()
+    for blur in (1.0, 0.1, 0.03, 0.01, 0.005, 0.0003):
+        alpha = 1.0 / (2 * length * length * blur**2)
+        centre = torch.rand(n, 1, width, generator=g, dtype=torch.float64) * length
+        pos = torch.arange(length, dtype=torch.float64)[None, :, None]
+        depth = 0.3 * alpha * torch.rand(n, 1, width, generator=g, dtype=torch.float64)
+        h = 3 * torch.randn(n, length, width, generator=g, dtype=torch.float64)
+        h = (h - depth * (pos - centre).square()).to(dtype)
+        h[0, :, :5] = -float("inf")  # empty columns
+        h[1, :17] = -float("inf")  # empty rows
+        for dim, x in ((1, h), (1, h.transpose(1, 2).reshape(-1, length))):
+            x = x.contiguous()
+            out = torch.empty_like(x)
+            _lse(x, alpha, out, 2**14)
+            ref = _lse_brute(x, alpha, dim)
+            finite = torch.isfinite(ref)
+            assert torch.equal(torch.isfinite(out), finite)
+            err = (out.double() - ref)[finite].abs() / ref[finite].abs().clamp(min=1.0)
+            tol = 2 * torch.finfo(torch.float32).eps if dtype == torch.float32 else 1e-12
+            assert float(err.max()) < tol, (blur, dim)
+            seen.add(_lse_method(alpha, length, dtype, x.device)[0])
+    expected = {"gemm64", "tiles", "dense"} | ({"gemm32"} if dtype == torch.float32 else set())
+    assert seen == expected
+
+
+def test_tiles_path_matches_geomloss():
+    # 32 x 32 at blur 0.02: the last soft-mins of the annealing run on 2 x 2 tilted tiles
+    from ogm_lightning.losses.sinkhorn_solver import _lse_method
+
+    assert _lse_method(1 / (2 * 32 * 32 * 0.02**2), 32, torch.float64, torch.device("cpu")) == (
+        "tiles",
+        16,
+    )
+    a, _ = grid_to_measure(_frames(2, 32, 32, torch.float64))
+    b, _ = grid_to_measure(_frames(2, 32, 32, torch.float64, seed=1))
+    ours = sinkhorn_divergence_grid(a, b, blur=0.02)
+    ref = sinkhorn_divergence_geomloss(a, b, blur=0.02)
+    assert _rel(ours, ref) < RTOL64
+
+
 # ---------------------------------------------------------------- normalisation and empty frames
 
 

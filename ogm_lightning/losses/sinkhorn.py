@@ -71,8 +71,11 @@ Either way the value and the gradients are finite.
 at once and computed in chunks so the memory stays ``O(frames * H * W)``. While the temperature is
 high enough for the Gibbs kernel to be representable (``max C / eps`` below ~330, i.e. ``eps``
 above ~1.5e-3: the early annealing steps, and every step for ``blur`` >~ 0.04), each 1-D soft-min
-is an exact, row-shifted GEMM against ``exp(-C / eps)`` (float64 on GPUs, so TF32 never applies);
-below that it is a chunked log-sum-exp. Runs on CPU and CUDA.
+is an exact, shifted GEMM against ``exp(-C / eps)`` (float64 on GPUs, so TF32 never applies);
+below that the kernel is cut into tiles around whose centres an exponential tilt makes each tile
+an exact float64 GEMM again (4 x 4 tiles at blur 0.01 on 128 cells: 8 instead of 128
+exponentials per cell), and only at tiny blurs (<~0.001) a chunked dense log-sum-exp is left.
+Runs on CPU and CUDA.
 
 Files: this module (measures, options, the losses), :mod:`.sinkhorn_solver` (the grid solver),
 :mod:`.sinkhorn_geomloss` (the geomloss backend).
