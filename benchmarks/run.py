@@ -210,6 +210,8 @@ def bench_losses(q: bool) -> list[dict[str, object]]:
         "sinkhorn_l1 blur 1": build_loss("sinkhorn_l1", blur=1.0),
     }
     losses["sinkhorn blur 0.01"] = build_loss("sinkhorn", blur=0.01)
+    # thesis Table 4.1's composite (the CPU toy study's row)
+    losses["sinkhorn_l1 blur 0.01"] = build_loss("sinkhorn_l1", blur=0.01)
     if not q:
         losses["ssim w9 compile"] = build_loss("ssim", window_size=9, compile=True)
     torch.manual_seed(0)

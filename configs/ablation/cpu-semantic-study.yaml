@@ -5,8 +5,8 @@
 #   python -m ogm_lightning ablate configs/ablation/cpu-semantic-study.yaml          # run + table
 #   python -m ogm_lightning ablate configs/ablation/cpu-semantic-study.yaml --print  # commands only
 #
-# CPU-sized: the default model of configs/default.yaml, batch 8, 16 batches per epoch, 8 epochs
-# (with configs/ablation/cpu-toy-loss-study.yaml about 2 hours on 2 CPU cores; see the sizing
+# CPU-sized: the default model of configs/default.yaml, batch 8, 16 batches per epoch, 20 epochs
+# (~15 min on 2 CPU cores, ~1 h with configs/ablation/cpu-toy-loss-study.yaml; see the sizing
 # note there). The heads come from configs/heads/*.yaml. The table compares every head on the
 # channels it predicts; the occupancy rows compare all four (baseline: occupancy only).
 out: runs/ablation/cpu-semantic-study
@@ -14,12 +14,12 @@ baseline: occupancy
 args:
   data.synthetic.world: evidential
   data.batch_size: 8
-  trainer.max_epochs: 8
+  trainer.max_epochs: 20
   trainer.limit_train_batches: 16
   trainer.limit_val_batches: 5
-  # closed-loop for the last quarter of the 8 x 16 = 128 steps, as testing is (default.yaml's
-  # 400-step decay would still feed ground truth 68 % of the time at the end)
-  model.sampling.decay_steps: 96
+  # closed-loop for the last quarter of the 20 x 16 = 320 steps, as testing is (default.yaml's
+  # 400-step decay would still feed ground truth 20 % of the time at the end)
+  model.sampling.decay_steps: 240
   # T = 5 on the 10-frame test split, T = 15 on the 20-frame test_long split, as the study
   data.short_test_split: test
 runs:

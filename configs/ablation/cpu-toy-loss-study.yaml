@@ -6,12 +6,11 @@
 #
 # CPU-sized, not the study's GPU preset: the default model of configs/default.yaml (PredRNN++,
 # 2 layers of 16, 3x3 filters, patch 4), batch 8, 16 batches per epoch (the study's toy epochs
-# are 16 batches, of 16), 8 epochs; the study's 200 epochs are
+# are 16 batches, of 16), 20 epochs = 320 optimiser steps; the study's 200 epochs are
 # `--config configs/experiment/study_gpu.yaml` on a GPU.
-# Sizing (an estimate, not measured end to end): 8 x 16 = 128 steps per run; with Sinkhorn at
-# blur 0.01 about 10 L1 steps (the performance issue's figure) this study is ~22 L1-run
-# equivalents and cpu-semantic-study.yaml ~4, i.e. ~3300 L1 steps: about 2 hours on 2 cores if an
-# L1 step takes ~2 s there. Time one epoch first and scale trainer.max_epochs to your machine.
+# Measured (2-core Xeon, torch 2.13 CPU, nothing else running): an epoch (16 steps + 5 validation
+# batches) takes ~9 s with L1 or SSIM and ~39 s with Sinkhorn or Sinkhorn + L1 at blur 0.01, so
+# this study takes ~40 min and cpu-semantic-study.yaml ~15 min (docs/results/cpu_studies.md).
 # Every run is tested 5 -> 5 and 5 -> 15 on its last.ckpt; the table reports mean ± std over
 # test sequences and the change against L1 in per cent.
 out: runs/ablation/cpu-toy-loss-study
@@ -19,12 +18,12 @@ baseline: l1
 args:
   data.synthetic.world: toy
   data.batch_size: 8
-  trainer.max_epochs: 8
+  trainer.max_epochs: 20
   trainer.limit_train_batches: 16
   trainer.limit_val_batches: 5
-  # closed-loop for the last quarter of the 8 x 16 = 128 steps, as testing is (default.yaml's
-  # 400-step decay would still feed ground truth 68 % of the time at the end)
-  model.sampling.decay_steps: 96
+  # closed-loop for the last quarter of the 20 x 16 = 320 steps, as testing is (default.yaml's
+  # 400-step decay would still feed ground truth 20 % of the time at the end)
+  model.sampling.decay_steps: 240
   # T = 5 on the 10-frame test split, T = 15 on the 20-frame test_long split, as the study
   data.short_test_split: test
 runs:
