@@ -97,17 +97,20 @@ def _tile_size(alpha: float, length: int, bound: float) -> int:
     With ``|a|, |b| <= (B - 1) / 2`` (offsets from the tile centres) the tilt spans
     ``alpha (B - 1)^2`` in log; ``B`` is then evened out over the tiles.
     """
-    if length == 1:
-        return 1
     b_max = min(length, int(math.sqrt(bound / alpha)) + 1)
     tiles = -(-length // b_max)
     return -(-length // tiles)
 
 
+def _kernel_exponent(alpha: float, length: int, device: torch.device) -> torch.Tensor:
+    """The ``(L, L)`` float64 matrix ``alpha (i - j)^2`` (``C / eps`` in cell offsets)."""
+    t = torch.arange(length, dtype=torch.float64, device=device)
+    return alpha * (t[:, None] - t[None, :]).square()
+
+
 def _gibbs(alpha: float, length: int, dtype: torch.dtype, device: torch.device) -> torch.Tensor:
     """The symmetric ``(L, L)`` Gibbs kernel ``exp(-alpha (i - j)^2)``, built in float64."""
-    t = torch.arange(length, dtype=torch.float64, device=device)
-    return torch.exp(-alpha * (t[:, None] - t[None, :]).square()).to(dtype)
+    return torch.exp(-_kernel_exponent(alpha, length, device)).to(dtype)
 
 
 def _shift(mx: torch.Tensor) -> torch.Tensor:
@@ -116,25 +119,24 @@ def _shift(mx: torch.Tensor) -> torch.Tensor:
 
 
 def _lse_gemm(
-    h: torch.Tensor, alpha: float, compute: torch.dtype, dim: int, out: torch.Tensor, chunk: int
+    h: torch.Tensor, alpha: float, compute: torch.dtype, out: torch.Tensor, chunk: int
 ) -> None:
     """The high-temperature case: a shifted exp-domain GEMM against the Gibbs kernel.
 
-    ``h`` is ``(M, L)`` with the sum along ``dim = 1`` (rows: ``exp(h) @ K``) or ``(N, L, W)``
-    with the sum along ``dim = 1`` of each frame (columns: ``K @ exp(h)``, no transpose). The
+    ``h`` is ``(M, L)`` with the sum along each row (``exp(h) @ K``) or ``(N, L, W)`` with the
+    sum along dim 1 of each frame (columns: ``K @ exp(h)``, no transpose). The
     shift is the maximum along the summed axis, the exponentials are clamped at ``exp(floor)``
     (see :func:`_max_kernel_for_matmul`) and ``out`` (``h``'s shape and dtype) is filled.
     """
     length = h.shape[1]
     kernel = _gibbs(alpha, length, compute, h.device)
-    floor = math.log(torch.finfo(compute).tiny) + 1.0 + alpha * (length - 1) ** 2
+    floor = _exp_floor(compute) + alpha * (length - 1) ** 2
     step = max(1, chunk // (h[0].numel() if h.dim() == 3 else length))
     same = compute == h.dtype
     for s in range(0, h.shape[0], step):
         hc, oc = h[s : s + step], out[s : s + step]
         mx = hc.amax(dim=-1 if h.dim() == 2 else 1, keepdim=True)
-        e = hc.to(compute) if not same else hc
-        e = (e - _shift(mx).to(compute)).clamp_(min=floor).exp_()
+        e = (hc.to(compute) - _shift(mx).to(compute)).clamp_(min=floor).exp_()
         if same:
             if h.dim() == 2:
                 torch.mm(e, kernel, out=oc)
@@ -185,7 +187,7 @@ def _lse_tiles(
     tilt = torch.exp(2 * alpha * a[:, None] * a[None, :] - half_range)  # (tile b, tile a)
     offsets = centres[None, :, None] - centres[:, None, None]  # (I, J, 1): c_J - c_I
     const = (-alpha * a.square() + 2 * alpha * a * offsets + half_range)[:, None]  # (I, 1, J, a)
-    floor = math.log(torch.finfo(f64).tiny) + 1.0 + 2 * half_range
+    floor = _exp_floor(f64) + 2 * half_range
     if padded > L:
         h = torch.nn.functional.pad(h, (0, padded - L), value=-math.inf)
     rows = max(1, chunk_elements // (tiles * padded))
@@ -202,8 +204,7 @@ def _lse_tiles(
 def _lse_dense(h: torch.Tensor, alpha: float, out: torch.Tensor, chunk_elements: int) -> None:
     """Chunked log-sum-exp over whole rows, ``O(M L^2)`` exponentials (the tiny-blur fallback)."""
     M, L = h.shape
-    t = torch.arange(L, dtype=torch.float64, device=h.device)
-    k = (alpha * (t[:, None] - t[None, :]).square()).to(h.dtype)
+    k = _kernel_exponent(alpha, L, h.device).to(h.dtype)
     floor = _exp_floor(h.dtype)
     rows = max(1, chunk_elements // (L * L))
     for s in range(0, M, rows):
@@ -257,7 +258,7 @@ def _lse(h: torch.Tensor, alpha: float, out: torch.Tensor, chunk_elements: int) 
     method, tile = _lse_method(alpha, length, h.dtype, h.device)
     if method in ("gemm32", "gemm64"):
         compute = torch.float32 if method == "gemm32" else torch.float64
-        _lse_gemm(h, alpha, compute, 1, out, chunk_elements)
+        _lse_gemm(h, alpha, compute, out, chunk_elements)
         return
     if h.dim() == 3:  # columns: through rows of the transposed frames
         n, _, w = h.shape
