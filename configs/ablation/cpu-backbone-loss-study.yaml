@@ -1,8 +1,9 @@
 # Does the effect of the loss survive a change of network? Four backbones (PredRNN++, ConvLSTM,
 # SimVP, the attention-augmented ConvLSTM) at their CPU presets, each trained with L1 and with
-# SSIM (11x11 window) on the toy world, in the warp output mode at lr 3e-3 (the fed frame moved by
-# a predicted flow plus a zero-initialised correction; the best setting of the output-mode
-# search), on the schedule of cpu-toy-loss-study.yaml.
+# SSIM (11x11 window, the study's torchgeometry form) on the toy world, in the warp output mode
+# at lr 3e-3 (the fed frame moved by a predicted flow plus a zero-initialised correction; the
+# best setting of the output-mode search), on the schedule of cpu-toy-loss-study.yaml. The
+# predrnnpp rows are that study's warp_l1 and warp_ssim runs, trained again here.
 #
 #   python -m ogm_lightning ablate configs/ablation/cpu-backbone-loss-study.yaml          # run + table
 #   python -m ogm_lightning ablate configs/ablation/cpu-backbone-loss-study.yaml --print  # commands only
@@ -20,6 +21,7 @@ args:
   model.sampling.decay_steps: 240
   model.output: warp
   model.lr: 0.003
+  data.train_samples: null  # a plain shuffle of the train split per epoch, as cpu-toy-loss-study
   data.short_test_split: test
 runs:
   - name: predrnnpp_l1
@@ -29,7 +31,7 @@ runs:
   - name: predrnnpp_ssim
     args:
       model.backbone: {name: predrnnpp, num_hidden: [16, 16], filter_size: 3, patch_size: 4}
-      model.heads: [{name: occupancy, channels: [occupancy], activation: identity, loss: {name: ssim, window_size: 11, form: half}}]
+      model.heads: [{name: occupancy, channels: [occupancy], activation: identity, loss: {name: ssim, window_size: 11, padding: zeros, form: torchgeometry}}]
   - name: convlstm_l1
     args:
       model.backbone: {name: convlstm, num_hidden: [16, 16], filter_size: 3, patch_size: 4}
@@ -37,7 +39,7 @@ runs:
   - name: convlstm_ssim
     args:
       model.backbone: {name: convlstm, num_hidden: [16, 16], filter_size: 3, patch_size: 4}
-      model.heads: [{name: occupancy, channels: [occupancy], activation: identity, loss: {name: ssim, window_size: 11, form: half}}]
+      model.heads: [{name: occupancy, channels: [occupancy], activation: identity, loss: {name: ssim, window_size: 11, padding: zeros, form: torchgeometry}}]
   - name: simvp_l1
     args:
       model.backbone: {name: simvp, patch_size: 4, hid_s: 16, hid_t: 64, n_s: 4, n_t: 4, mlp_ratio: 4.0}
@@ -45,7 +47,7 @@ runs:
   - name: simvp_ssim
     args:
       model.backbone: {name: simvp, patch_size: 4, hid_s: 16, hid_t: 64, n_s: 4, n_t: 4, mlp_ratio: 4.0}
-      model.heads: [{name: occupancy, channels: [occupancy], activation: identity, loss: {name: ssim, window_size: 11, form: half}}]
+      model.heads: [{name: occupancy, channels: [occupancy], activation: identity, loss: {name: ssim, window_size: 11, padding: zeros, form: torchgeometry}}]
   - name: aaconvlstm_l1
     args:
       model.backbone: {name: aaconvlstm, num_hidden: [16, 16], filter_size: 3, patch_size: 8, attention_horizon: 2, attention_heads: 1, attention_max_distance: 15}
@@ -53,4 +55,4 @@ runs:
   - name: aaconvlstm_ssim
     args:
       model.backbone: {name: aaconvlstm, num_hidden: [16, 16], filter_size: 3, patch_size: 8, attention_horizon: 2, attention_heads: 1, attention_max_distance: 15}
-      model.heads: [{name: occupancy, channels: [occupancy], activation: identity, loss: {name: ssim, window_size: 11, form: half}}]
+      model.heads: [{name: occupancy, channels: [occupancy], activation: identity, loss: {name: ssim, window_size: 11, padding: zeros, form: torchgeometry}}]

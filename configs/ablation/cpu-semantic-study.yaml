@@ -6,9 +6,8 @@
 #   python -m ogm_lightning ablate configs/ablation/cpu-semantic-study.yaml --print  # commands only
 #
 # CPU-sized: the default model of configs/default.yaml, batch 8, 16 batches per epoch, 20 epochs
-# (~15 min on 2 CPU cores, ~1 h with configs/ablation/cpu-toy-loss-study.yaml; see the sizing
-# note there). The table compares every head on the channels it predicts; the occupancy rows
-# compare all four (baseline: occupancy only).
+# (wall times of the committed run: docs/results/cpu_studies.md). The table compares every head
+# on the channels it predicts; the occupancy rows compare all of them (baseline: occupancy only).
 out: runs/ablation/cpu-semantic-study
 baseline: occupancy
 args:
@@ -34,3 +33,18 @@ runs:  # the rows of configs/experiment/head_ablation (heads, all trained with L
     configs: [experiment/head_ablation/separate]
   - name: separate_balanced
     configs: [experiment/head_ablation/separate_balanced]
+  # ... and the same heads in the warp output mode of configs/default.yaml (occupancy and class
+  # probabilities start from the last frame's and move along a predicted flow, plus a
+  # zero-initialised correction: Persistence at initialisation), at its lr
+  - name: warp_occupancy
+    configs: [experiment/head_ablation/occupancy]
+    args: {model.output: warp, model.lr: 0.003, trainer.logger.init_args.name: warp_occupancy}
+  - name: warp_semantic7
+    configs: [experiment/head_ablation/semantic7]
+    args: {model.output: warp, model.lr: 0.003, trainer.logger.init_args.name: warp_semantic7}
+  - name: warp_separate
+    configs: [experiment/head_ablation/separate]
+    args: {model.output: warp, model.lr: 0.003, trainer.logger.init_args.name: warp_separate}
+  - name: warp_separate_balanced
+    configs: [experiment/head_ablation/separate_balanced]
+    args: {model.output: warp, model.lr: 0.003, trainer.logger.init_args.name: warp_separate_balanced}

@@ -8,9 +8,7 @@
 # 2 layers of 16, 3x3 filters, patch 4), batch 8, 16 batches per epoch (the study's toy epochs
 # are 16 batches, of 16), 20 epochs = 320 optimiser steps; the study's 200 epochs are
 # `--config configs/experiment/study_gpu.yaml` on a GPU.
-# Measured (2-core Xeon, torch 2.13 CPU, nothing else running): an epoch (16 steps + 5 validation
-# batches) takes ~9 s with L1 or SSIM and ~39 s with Sinkhorn or Sinkhorn + L1 at blur 0.01, so
-# this study takes ~40 min and cpu-semantic-study.yaml ~15 min (docs/results/cpu_studies.md).
+# Wall times of the committed run are in docs/results/cpu_studies.md.
 # Every run is tested 5 -> 5 and 5 -> 15 on its last.ckpt; the table reports mean ± std over
 # test sequences and the change against L1 in per cent.
 out: runs/ablation/cpu-toy-loss-study
@@ -32,7 +30,7 @@ args:
   model.sampling.decay_steps: 240
   # T = 5 on the 10-frame test split, T = 15 on the 20-frame test_long split, as the study
   data.short_test_split: test
-runs:  # the rows of configs/experiment/toy_study (heads, losses, the toy world)
+runs:  # the rows of configs/experiment/toy_study (heads, losses, the toy world) ...
   - name: l1
     configs: [experiment/toy_study/l1]
   - name: ssim
@@ -41,3 +39,17 @@ runs:  # the rows of configs/experiment/toy_study (heads, losses, the toy world)
     configs: [experiment/toy_study/sinkhorn]
   - name: sinkhorn_l1
     configs: [experiment/toy_study/sinkhorn_l1]
+  # ... and the same heads and losses in the warp output mode of configs/default.yaml (the last
+  # frame moved along a predicted flow plus a zero-initialised correction: Persistence at
+  # initialisation) at its lr. Sinkhorn alone is left out of the warp rows: the question asked of
+  # them is whether SSIM and Sinkhorn + L1 keep more objects than L1, and a Sinkhorn run costs
+  # four L1 runs.
+  - name: warp_l1
+    configs: [experiment/toy_study/l1]
+    args: {model.output: warp, model.lr: 0.003, trainer.logger.init_args.name: warp_l1}
+  - name: warp_ssim
+    configs: [experiment/toy_study/ssim]
+    args: {model.output: warp, model.lr: 0.003, trainer.logger.init_args.name: warp_ssim}
+  - name: warp_sinkhorn_l1
+    configs: [experiment/toy_study/sinkhorn_l1]
+    args: {model.output: warp, model.lr: 0.003, trainer.logger.init_args.name: warp_sinkhorn_l1}
