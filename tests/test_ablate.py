@@ -150,9 +150,10 @@ def test_two_tiny_runs_resume_skip_and_table(tiny_dataset: Path, tmp_path: Path)
         config = yaml.safe_load((out / name / record["resolved_config"]).read_text())
         assert config["data"]["root"] == str(tiny_dataset) and "model" in config
     # the resumed fit is recorded as it ran
-    assert f"--ckpt_path={last}" in json.loads((out / "l2" / "provenance.json").read_text())[
-        "commands"
-    ]["fit"]
+    assert (
+        f"--ckpt_path={last}"
+        in json.loads((out / "l2" / "provenance.json").read_text())["commands"]["fit"]
+    )
     assert "baseline" in p.stdout and "%" in p.stdout and "T = 15" in p.stdout
     assert f"--ckpt_path={last}" in p.stdout  # the resumed fit's command line
     with (out / "comparison.csv").open() as fh:
@@ -185,14 +186,33 @@ def test_two_tiny_runs_resume_skip_and_table(tiny_dataset: Path, tmp_path: Path)
     assert run_cli("ablate", str(f), "--print", cwd=tmp_path, timeout=600).stdout.strip() == ""
 
 
-SHIPPED = ["cpu-toy-loss-study", "cpu-semantic-study"]
+SHIPPED = {
+    "cpu-toy-loss-study": ["l1", "ssim", "sinkhorn", "sinkhorn_l1"],
+    "cpu-semantic-study": ["occupancy", "semantic7", "separate", "separate_balanced"],
+}
+"""The study's rows of each shipped CPU study; the file adds ``warp_<row>`` runs."""
+WARP_ROWS = {
+    "cpu-toy-loss-study": ["l1", "ssim", "sinkhorn_l1"],
+    "cpu-semantic-study": ["occupancy", "semantic7", "separate", "separate_balanced"],
+}
 
 
 @pytest.mark.parametrize("name", SHIPPED)
 def test_shipped_ablations_load(name: str) -> None:
     abl = load_ablation(REPO / "configs" / "ablation" / f"{name}.yaml")
-    assert len(abl.runs) == 4 and abl.baseline == abl.runs[0].name
+    names = SHIPPED[name] + [f"warp_{n}" for n in WARP_ROWS[name]]
+    assert [r.name for r in abl.runs] == names and abl.baseline == abl.runs[0].name
     assert abl.out == Path("runs") / "ablation" / name
+
+
+def test_backbone_study_loads() -> None:
+    abl = load_ablation(REPO / "configs" / "ablation" / "cpu-backbone-loss-study.yaml")
+    names = [
+        f"{b}_{loss}"
+        for b in ("predrnnpp", "convlstm", "simvp", "aaconvlstm")
+        for loss in ("l1", "ssim")
+    ]
+    assert [r.name for r in abl.runs] == names and abl.baseline == "predrnnpp_l1"
 
 
 @pytest.mark.slow
@@ -206,7 +226,10 @@ def test_shipped_ablations_print_config(name: str, tmp_path: Path) -> None:
     for run in abl.runs:
         cfg = printed_config(abl.fit_command(run)[3:])
         assert cfg["run_dir"] == str(tmp_path / run.name)
-        row = rows[f"{study}/{run.name}"]
+        warp = run.name.startswith("warp_")
+        assert cfg["model"]["output"] == ("warp" if warp else "direct")
+        assert cfg["model"]["lr"] == (0.003 if warp else 0.001)
+        row = rows[f"{study}/{run.name.removeprefix('warp_')}"]
         assert cfg["data"]["synthetic"]["world"] == row["world"]
         assert [h["loss"] for h in cfg["model"]["heads"]] == [row["loss"]] * len(row["heads"])
         assert cfg["data"]["batch_size"] == 8 and cfg["trainer"]["max_epochs"] == 20
