@@ -16,10 +16,11 @@ from collections import defaultdict
 from pathlib import Path
 
 
-def class_recall(run_dir: Path) -> dict[tuple[str, str], tuple[float, float]]:
-    """``{(run, class): (T=5 mean, T=15 mean)}`` of the per-step pooled recall."""
+def class_recall(curves: Path) -> dict[tuple[str, str], tuple[float, float]]:
+    """``{(run, class): (T=5 mean, T=15 mean)}`` of the per-step pooled recall in a run's
+    ``curves.csv``."""
     steps: dict[tuple[str, str], dict[int, float]] = defaultdict(dict)
-    with (run_dir / "tables" / "curves.csv").open() as fh:
+    with curves.open() as fh:
         for row in csv.DictReader(fh):
             if row["metric"].startswith("object_recall/") and row["metric"].count("/") == 1:
                 cls = row["metric"].split("/")[1]
@@ -41,7 +42,7 @@ def main() -> None:
     print("| run | class | recall T=5 (%) | recall T=15 (%) |")
     print("|---|---|---|---|")
     for run_dir in args.runs:
-        for (run, cls), (a, b) in sorted(class_recall(run_dir).items()):
+        for (run, cls), (a, b) in sorted(class_recall(run_dir / "tables" / "curves.csv").items()):
             print(f"| {run_dir.name}/{run} | {cls} | {100 * a:.1f} | {100 * b:.1f} |")
 
 

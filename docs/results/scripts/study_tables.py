@@ -27,8 +27,10 @@ import argparse
 import csv
 import math
 import shutil
-from collections import defaultdict
 from pathlib import Path
+
+# the sibling script (this directory is on sys.path when a script here runs)
+from class_recall import class_recall as pooled_class_recall
 
 # thesis Table 4.1 (toy world) and Table 4.3 (Waymo, L1 and L1 Semantic rows): (mean, std) of
 # MSE (x 10^-2), IS, AP, Accuracy, per horizon
@@ -126,22 +128,13 @@ def _study(value: tuple[float, float] | str | None, digits: int) -> str:
 
 
 def class_recall(curves: Path) -> dict[tuple[str, str], tuple[float, float]]:
-    """``{(model|persistence, class): (steps 1–5 mean, steps 1–15 mean)}`` of the pooled recall."""
-    steps: dict[tuple[str, str], dict[int, float]] = defaultdict(dict)
-    for row in _rows(curves):
-        metric = row["metric"]
-        if metric.startswith("object_recall/") and metric.split("/")[1] in CLASSES:
-            who = "persistence" if row["run"] == "persistence" else "model"
-            steps[(who, metric.split("/")[1])][int(row["step"])] = _f(row["value"])
-    out = {}
-    for key, by in steps.items():
-        a = [by[s] for s in range(1, 6) if s in by and not math.isnan(by[s])]
-        b = [by[s] for s in range(1, 16) if s in by and not math.isnan(by[s])]
-        out[key] = (
-            sum(a) / len(a) if a else math.nan,
-            sum(b) / len(b) if b else math.nan,
-        )
-    return out
+    """``{(model|persistence, class): (steps 1–5 mean, steps 1–15 mean)}`` of the pooled recall
+    (:func:`class_recall.class_recall`), for the classes of :data:`CLASSES`."""
+    return {
+        ("persistence" if run == "persistence" else "model", cls): means
+        for (run, cls), means in pooled_class_recall(curves).items()
+        if cls in CLASSES
+    }
 
 
 def tables(root: Path, study: str, order: list[str] | None = None) -> str:
