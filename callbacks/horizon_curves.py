@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 from typing import Any
 
@@ -14,43 +15,21 @@ from ogm_lightning import viz
 from ogm_lightning.callbacks import _common as common
 from ogm_lightning.channels import CHANNELS
 from ogm_lightning.errors import ConfigError
-from ogm_lightning.metrics import METRICS, build_metric_collection, metric_names
+from ogm_lightning.evaluation import BASELINES, TestEvaluator
+from ogm_lightning.metrics import METRICS
 from ogm_lightning.metrics.registry import check_metric_names
-from ogm_lightning.report import CURVES_COLUMNS, curves_csv
+from ogm_lightning.report import CURVES_COLUMNS, curve_rows, curves_csv
 from ogm_lightning.training.loggers import log_table
 
 COLUMNS = list(CURVES_COLUMNS)
-"""CSV / table columns, as :func:`ogm_lightning.report.curves_csv` writes them: ``run`` the model
-(or ``persistence``), ``mean``/``std`` over sequences, ``value`` pooled over all grids."""
-
-
-def curve_rows(results: dict[str, Any]) -> list[list[Any]]:
-    """``{model name: OGMMetricCollection.compute()}`` → rows of :data:`COLUMNS`, one per step."""
-    rows: list[list[Any]] = []
-    for name, res in results.items():
-        for (ch, m), s in res.get("steps", {}).items():
-            stats = {
-                k: np.asarray(viz.as_numpy(s[k]), dtype=np.float64).reshape(-1)
-                for k in ("mean", "std", "value", "n")
-            }
-            for t in range(stats["mean"].size):
-                rows.append(
-                    [
-                        name,
-                        ch,
-                        m,
-                        t + 1,
-                        *(float(stats[k][t]) for k in ("mean", "std", "value")),
-                        int(stats["n"][t]),
-                    ]
-                )
-    return rows
+"""CSV / table columns, as :func:`ogm_lightning.report.curve_rows` gives them: ``run`` the model
+or a baseline, ``mean``/``std`` over sequences, ``value`` pooled over all grids."""
 
 
 def curve_plot(results: dict[str, Any], *, title: str | None = None) -> np.ndarray:
-    """One row of panels per channel, one column per metric, one line per model (the
-    persistence baseline dashed) → RGB ``(H, W, 3)`` uint8. The registry's ``"extra"`` metrics
-    (object recall, blur, calibration, ...) form a second figure below the study's metrics."""
+    """One row of panels per channel, one column per metric, one line per model (the registered
+    baselines dashed) → RGB ``(H, W, 3)`` uint8. The registry's ``"extra"`` metrics (object
+    recall, blur, calibration, ...) form a second figure below the study's metrics."""
     curves: dict[bool, dict[str, dict[str, dict[str, Any]]]] = {}
     metrics_seen: list[str] = []
     for name, res in results.items():
@@ -64,7 +43,10 @@ def curve_plot(results: dict[str, Any], *, title: str | None = None) -> np.ndarr
     ]
     shown = {m: METRICS[m].long_name or m if m in METRICS else m for m in order}
     ylabels = {shown[m]: METRICS[m].axis_label if m in METRICS else m for m in order}
-    styles = {"persistence": {"linestyle": "--", "color": "0.45"}}
+    greys = ("0.45", "0.65", "0.25", "0.8")
+    styles = {
+        name: {"linestyle": "--", "color": greys[i % len(greys)]} for i, name in enumerate(BASELINES)
+    }
     images = []
     for extra in sorted(curves):
         rows = {
@@ -85,7 +67,7 @@ class HorizonCurves(Callback):
     entropy, soft-IoU, ECE) in a row of their own.
 
     * at the end of ``test``: the task's test metrics (the same numbers as the test table, over
-      the whole test split), with the persistence baseline when the task evaluated it;
+      the whole test split), with the baselines when the task evaluated them;
     * at the end of ``fit`` (``at_fit_end``): a quick evaluation of the final weights on
       ``max_sequences`` seeded sequences of ``split`` (``test_long``: 15 steps), so a plain
       ``fit`` already shows how the error grows with the horizon (``max_sequences`` caps the
@@ -105,7 +87,8 @@ class HorizonCurves(Callback):
         metrics: registered metric names for the fit-end evaluation (default: the task's
             ``model.metrics``, all registered metrics unless set; object recall reads the
             semantic ground truth of the data module's evaluation-only channels, as in ``test``).
-        baseline: add the persistence baseline (last observed frame) to the fit-end evaluation.
+        baseline: add the task's baselines (Persistence: the last observed frame) to the fit-end
+            evaluation.
         batch_size: sequences per forward pass (default: the data module's batch size).
     """
 
@@ -136,8 +119,8 @@ class HorizonCurves(Callback):
         self._dm: Any = None
 
     def setup(self, trainer: L.Trainer, pl_module: L.LightningModule, stage: str) -> None:
-        if not list(getattr(pl_module, "target_channels", [])):
-            raise ConfigError("HorizonCurves: the task has no target_channels (use OGMTask)")
+        if not callable(getattr(pl_module, "eval_spec", None)):
+            raise ConfigError("HorizonCurves: the task has no eval_spec() (use OGMTask)")
         if stage != "fit" or not self.at_fit_end:
             return
         dm = common.datamodule_of(trainer, "HorizonCurves")
@@ -150,57 +133,38 @@ class HorizonCurves(Callback):
 
     # ------------------------------------------------------------------ fit end: own evaluation
     def evaluate(self, trainer: L.Trainer, pl_module: L.LightningModule) -> dict[str, Any]:
-        """Per-step metrics of the model (and persistence) on the chosen sequences."""
+        """Per-step metrics of the model (and its baselines) on the chosen sequences, through
+        the evaluator of ``test`` (:class:`~ogm_lightning.evaluation.TestEvaluator`)."""
         dm = self._dm
-        future = int(dm.test_horizon)
         ctx = int(dm.context)
-        chans = list(pl_module.target_channels)
-        ap_bins = getattr(pl_module, "ap_thresholds", None) or 100
-
-        task_make = getattr(pl_module, "make_metric_collection", None)
-
-        def make() -> Any:
-            if task_make is not None:  # the task's metrics and object classes
-                return task_make(metrics=self.metrics, horizons=[future], sync_on_compute=False)
-            return build_metric_collection(
-                chans,
-                horizons=[future],
-                metrics=self.metrics or list(metric_names("study")),
-                ap_thresholds=ap_bins,
-                kernel_options={"object_classes": ("occupied",)},  # no task to ask for classes
-                sync_on_compute=False,
-            ).to(pl_module.device)
-
-        model, base = (
-            make(),
-            (
-                make()
-                if self.baseline and not getattr(pl_module, "observes_targets", False)
-                else None
-            ),
+        spec = pl_module.eval_spec()
+        spec = dataclasses.replace(
+            spec, horizons=[int(dm.test_horizon)], metrics=self.metrics or spec.metrics
+        )
+        evaluator = TestEvaluator(
+            spec,
+            context=ctx,
+            baselines=pl_module.evaluation_baselines() if self.baseline else [],
+            clamp=bool(getattr(pl_module, "clamp_predictions", True)),
+            device=pl_module.device,
+            sync_on_compute=False,  # rank 0's own evaluation
         )
         ds = dm.dataset(self._split, self._frames)
         bs = self.batch_size or int(getattr(dm, "batch_size", 8))
-        needs_sem = bool(getattr(model, "needs_semantics", False))
-        ds_eval = dm.dataset(self._split, self._frames, with_eval=True) if needs_sem else None
+        ds_eval = (
+            dm.dataset(self._split, self._frames, with_eval=True)
+            if evaluator.needs_semantics
+            else None
+        )
         chunks = [self.indices[i : i + max(1, bs)] for i in range(0, len(self.indices), max(1, bs))]
         for chunk, (_x, y, p) in zip(chunks, common.rollouts(trainer, pl_module, ds, self.indices, bs)):
-            fut_t = y[:, ctx:].float()
-            sem = None
+            extra = None
             if ds_eval is not None:
                 items = [ds_eval[i] for i in chunk]
-                extra = (
-                    torch.stack([it[2] for it in items]).to(y.device) if len(items[0]) > 2 else None
-                )
-                full = pl_module.eval_semantics(y, extra)
-                sem = None if full is None else full[:, ctx:]
-            model.update(p[:, ctx - 1 :], fut_t, sem)
-            if base is not None:
-                base.update(y[:, ctx - 1 : ctx].float().expand_as(fut_t), fut_t, sem)
-        out = {_model_name(pl_module): model.compute()}
-        if base is not None:
-            out["persistence"] = base.compute()
-        return out
+                if len(items[0]) > 2:
+                    extra = torch.stack([it[2] for it in items]).to(y.device)
+            evaluator.update(p, y.float(), extra)
+        return evaluator.results(pl_module.model_name)
 
     def on_fit_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
         if self.at_fit_end and trainer.is_global_zero and self.indices:
@@ -212,15 +176,8 @@ class HorizonCurves(Callback):
     def on_test_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
         if not self.at_test_end:
             return
-        # the task's computed results (``test_results``), else compute its metrics, on every rank:
-        # compute() is a collective unless the task's epoch end cached it
+        # the task's results, computed at its test epoch end on every rank
         results = dict(getattr(pl_module, "test_results", None) or {})
-        metrics = getattr(pl_module, "test_metrics", None)
-        if not results and metrics is not None:
-            results = {_model_name(pl_module): metrics.compute()}
-            base = getattr(pl_module, "baseline_metrics", None)
-            if base is not None:
-                results["persistence"] = base.compute()
         if not results:
             common.warn_once(self, "HorizonCurves: the task kept no test results; no curves at test end")
             return
@@ -253,10 +210,3 @@ class HorizonCurves(Callback):
         log_table(trainer, f"{stage}/horizon_curves_table", COLUMNS, rows)
         self.last_paths = {"plot": png, "table": csv}
         return self.last_paths
-
-
-def _model_name(pl_module: L.LightningModule) -> str:
-    if getattr(pl_module, "observes_targets", False):
-        return "persistence"
-    cfg = getattr(pl_module, "backbone_cfg", None)
-    return str(getattr(cfg, "name", None) or "model")

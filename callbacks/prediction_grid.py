@@ -241,9 +241,10 @@ class PredictionGrid(Callback):
         kept flags, from the object-recall kernel of the metric registry."""
         import torch
 
-        source = getattr(pl_module, "semantic_source", None)
-        classes = source()[0] if source is not None else ("occupied",)
-        options = KernelOptions(OCCUPANCY_THRESHOLDS, None, "zero", "skip", object_classes=classes)
+        spec = pl_module.eval_spec()  # the test's object classes and where they are read
+        options = KernelOptions(
+            OCCUPANCY_THRESHOLDS, None, "zero", "skip", object_classes=spec.object_classes
+        )
         kernel = metric_info("object_recall").kernel(options, OCCUPANCY)
         ctx = self._context
         sem = None
@@ -251,7 +252,7 @@ class PredictionGrid(Callback):
             ds = self._dm.dataset(self.split, self._frames, with_eval=True)
             items = [ds[i] for i in self.indices]
             extra = torch.stack([it[2] for it in items]) if len(items[0]) > 2 else None
-            sem = pl_module.eval_semantics(torch.from_numpy(y), extra)[:, ctx:]
+            sem = spec.semantics(torch.from_numpy(y), extra)[:, ctx:]
         out = []
         for k in range(len(self.indices)):
             labels, kept = kernel.objects(  # type: ignore[attr-defined]

@@ -8,6 +8,8 @@ makes 0, 0.5 (unknown) and 1 exactly representable.
 
 from __future__ import annotations
 
+from collections.abc import Iterable
+
 CHANNELS: tuple[str, ...] = (
     "occupancy",
     "free",
@@ -49,4 +51,28 @@ def channel_indices(
         if n not in available:
             raise ConfigError(f"unknown channel {n!r}; valid channels: {', '.join(available)}")
         out.append(available.index(n))
+    return out
+
+
+def persistence_index(frames: Iterable[int], context: int) -> list[int]:
+    """The observed frame Persistence shows for each frame index in ``frames``: the most recent
+    one before it that lies in the context, ``min(f − 1, context − 1)``.
+
+    A sequence's frames are ``0 … T − 1`` with the first ``context`` observed, so predicted frame
+    ``t`` inside the context repeats frame ``t − 1`` and every future frame repeats frame
+    ``context − 1``. Pure Python (no torch here): index a ``(B, T, ...)`` tensor or array with
+    the result along dimension 1. The one definition of Persistence's frames, read by the
+    baseline (:mod:`ogm_lightning.evaluation.baselines`), the change-weighted losses and the
+    Persistence model.
+
+    Raises:
+        ValueError: ``context < 1`` or a frame index ``< 1`` (frame 0 has no earlier frame).
+    """
+    if context < 1:
+        raise ValueError(f"persistence_index: context must be >= 1, got {context}")
+    out = []
+    for f in frames:
+        if f < 1:
+            raise ValueError(f"persistence_index: frame {f} has no earlier frame to repeat")
+        out.append(min(f - 1, context - 1))
     return out

@@ -20,7 +20,6 @@ from ogm_lightning.cli.ckpt_flags import (
 )
 from ogm_lightning.cli.config_files import SUBCOMMANDS, default_config_files, prepare_args
 from ogm_lightning.data.datamodule import OGMDataModule
-from ogm_lightning.training.ddp import unpadded_eval_loaders
 from ogm_lightning.training.task import OGMTask
 
 
@@ -115,10 +114,6 @@ class OGMCLI(LightningCLI):
 
     def before_instantiate_classes(self) -> None:
         cfg = self.config[self.subcommand] if self.subcommand else self.config
-        if self.subcommand in ("validate", "test") and cfg.trainer.get("use_distributed_sampler"):
-            # Lightning's DistributedSampler pads the split to a multiple of the rank count
-            # (samples counted twice); the loaders get a non-padding one instead
-            cfg.trainer.use_distributed_sampler = False
         if self.subcommand == "predict" and cfg.get("return_predictions") is None:
             # the PredictionWriter streams every batch to disk; Lightning must not keep them too
             cfg["return_predictions"] = False
@@ -172,8 +167,6 @@ class OGMCLI(LightningCLI):
         return super()._instantiate_trainer(config, callbacks)
 
     def after_instantiate_classes(self) -> None:
-        if self.subcommand in ("validate", "test") and self.datamodule is not None:
-            unpadded_eval_loaders(self.trainer, self.datamodule)
         model = self.model
         if isinstance(model, OGMTask):
             model.run_dir = self.run_dir

@@ -8,7 +8,9 @@ from pathlib import Path
 import lightning as L
 import numpy as np
 import torch
-from torch.utils.data import DataLoader, Dataset, RandomSampler
+import torch.distributed as dist
+from lightning.pytorch.overrides.distributed import UnrepeatedDistributedSampler
+from torch.utils.data import DataLoader, Dataset, DistributedSampler, RandomSampler
 
 from ogm_lightning.channels import SEMANTIC_CLASSES, STORAGE_SCALE, channel_indices
 from ogm_lightning.data.format import Manifest, open_split
@@ -79,6 +81,32 @@ class OGMSequenceDataset(Dataset):
         if self.eval_idx:
             return (*item, seq[:, self.eval_idx].contiguous())
         return item
+
+
+def unpadded_sampler(data: Dataset, split: str) -> DistributedSampler | None:
+    """Under DDP (``torch.distributed`` initialised with more than one rank), a sampler that
+    gives each rank a disjoint, ordered share of ``data`` and never pads: every sequence is
+    evaluated exactly once (ranks may get one sequence more or less), so the metrics' sum states
+    reduce to the one-process values. ``None`` in one process.
+
+    Lightning injects its own ``DistributedSampler`` (which pads the split to a multiple of the
+    rank count, counting some sequences twice) only into loaders whose sampler is not one
+    already, so a loader with this one is left as it is by ``fit``, ``validate``, ``test`` and
+    ``predict`` alike.
+
+    Raises:
+        DataError: fewer sequences in ``split`` than ranks (a rank without a batch would hang
+            the others).
+    """
+    if not (dist.is_available() and dist.is_initialized()) or dist.get_world_size() <= 1:
+        return None
+    world, rank = dist.get_world_size(), dist.get_rank()
+    if len(data) < world:  # type: ignore[arg-type]
+        raise DataError(
+            f"split {split!r} holds {len(data)} sequences for {world} ranks; "  # type: ignore[arg-type]
+            "every rank needs at least one (use fewer devices or a larger split)"
+        )
+    return UnrepeatedDistributedSampler(data, num_replicas=world, rank=rank, shuffle=False)
 
 
 class OGMDataModule(L.LightningDataModule):
@@ -277,10 +305,15 @@ class OGMDataModule(L.LightningDataModule):
     def _loader(
         self, split: str, frames: int, shuffle: bool, with_eval: bool = False
     ) -> DataLoader:
+        """The loader of ``split``: shuffled (or drawn with replacement, ``train_samples``) for
+        training; in order otherwise, split across the ranks without padding under DDP
+        (:func:`unpadded_sampler`), which Lightning leaves as it is."""
         data = self.dataset(split, frames, with_eval=with_eval)
         sampler = None
         if shuffle and self.train_samples is not None:
             sampler = RandomSampler(data, replacement=True, num_samples=self.train_samples)
+        elif not shuffle:
+            sampler = unpadded_sampler(data, split)
         return DataLoader(
             data,
             batch_size=self.batch_size,

@@ -12,7 +12,7 @@ from numbers import Real
 import numpy as np
 import torch
 
-from ogm_lightning.channels import OCCUPANCY, SEMANTIC_CLASSES
+from ogm_lightning.channels import OCCUPANCY, SEMANTIC_CLASSES, persistence_index
 from ogm_lightning.errors import ConfigError, DataError, ShapeError
 
 __all__ = [
@@ -26,10 +26,9 @@ __all__ = [
 
 
 def persistence_frames(frames: torch.Tensor, context: int) -> torch.Tensor:
-    """What Persistence predicts for frames ``1 … T − 1`` of ``frames (B, T, ...)``: frame
-    ``min(t − 1, context − 1)`` for frame ``t``; ``(B, T − 1, ...)``."""
-    idx = torch.arange(frames.shape[1] - 1, device=frames.device).clamp(max=context - 1)
-    return frames.index_select(1, idx)
+    """What Persistence predicts for frames ``1 … T − 1`` of ``frames (B, T, ...)``
+    (:func:`~ogm_lightning.channels.persistence_index`); ``(B, T − 1, ...)``."""
+    return frames[:, persistence_index(range(1, frames.shape[1]), context)]
 
 
 def change_weights(target: torch.Tensor, reference: torch.Tensor, gain: float) -> torch.Tensor:

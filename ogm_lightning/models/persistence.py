@@ -5,6 +5,7 @@ from __future__ import annotations
 import torch
 from torch import Tensor, nn
 
+from ogm_lightning.channels import persistence_index
 from ogm_lightning.errors import ShapeError
 
 
@@ -36,6 +37,5 @@ class Persistence(nn.Module):
         t_total = frames.shape[1]
         if not 1 <= context <= t_total - 1:
             raise ShapeError(f"need 1 <= context < T, got context={context}, T={t_total}")
-        idx = torch.arange(t_total - 1, device=frames.device).clamp(max=context - 1)
-        preds = frames.index_select(1, idx)
+        preds = frames[:, persistence_index(range(1, t_total), context)]
         return (preds, preds) if return_logits else preds

@@ -32,6 +32,7 @@ lower-is-better metrics (MSE, IS) a negative change is an improvement (the study
 from __future__ import annotations
 
 from ogm_lightning.report.files import (
+    curve_rows,
     curves_csv,
     find_table,
     join_reports,
@@ -40,6 +41,7 @@ from ogm_lightning.report.files import (
     write_curves,
     write_table,
 )
+from ogm_lightning.report.row import TableRow
 from ogm_lightning.report.table import (
     COMPARISON_STEM,
     CURVES_COLUMNS,
@@ -51,7 +53,6 @@ from ogm_lightning.report.table import (
     TABLE_SUBDIR,
     MetricTable,
     Result,
-    TableRow,
     build_tables,
     flatten_result,
     format_change,
@@ -74,6 +75,7 @@ __all__ = [
     "TableRow",
     "build_tables",
     "flatten_result",
+    "curve_rows",
     "curves_csv",
     "find_table",
     "format_change",

@@ -12,6 +12,7 @@ from typing import Any, TextIO
 from ogm_lightning.errors import ConfigError, DataError
 from ogm_lightning.metrics.registry import METRICS
 from ogm_lightning.report.formats import csv_text
+from ogm_lightning.report.row import TableRow
 from ogm_lightning.report.skill import is_skill_row
 from ogm_lightning.report.table import (
     COMPARISON_STEM,
@@ -23,7 +24,6 @@ from ogm_lightning.report.table import (
     TABLE_SUBDIR,
     MetricTable,
     Result,
-    TableRow,
     _float,
     _metric_order,
 )
@@ -70,8 +70,9 @@ def write_table(table: MetricTable, directory: str | Path, *, stem: str = TABLE_
     return paths
 
 
-def curves_csv(results: Mapping[str, Result] | Result) -> str:
-    """Per-step curves as CSV: ``run, channel, metric, step, mean, std, value, n`` (step from 1).
+def curve_rows(results: Mapping[str, Result] | Result) -> list[list[Any]]:
+    """Per-step curves as rows of :data:`~ogm_lightning.report.CURVES_COLUMNS`: ``run, channel,
+    metric, step, mean, std, value, n`` (step from 1), e.g. for a logger's table.
 
     The per-group curves of a metric (object recall per class and per size bucket) follow the
     plain curves with ``metric`` written ``"{metric}/{group}"`` (``object_recall/pedestrian``,
@@ -90,7 +91,12 @@ def curves_csv(results: Mapping[str, Result] | Result) -> str:
             counts = [int(_float(v)) for v in s.get("n", [0] * len(means))]
             for t, (mean, std, value, n) in enumerate(zip(means, stds, values, counts)):
                 rows.append([run, ch, m, t + 1, mean, std, value, n])
-    return csv_text(CURVES_COLUMNS, rows)
+    return rows
+
+
+def curves_csv(results: Mapping[str, Result] | Result) -> str:
+    """:func:`curve_rows` as CSV text."""
+    return csv_text(CURVES_COLUMNS, curve_rows(results))
 
 
 def write_curves(results: Mapping[str, Result] | Result, directory: str | Path) -> Path:

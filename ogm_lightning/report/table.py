@@ -11,6 +11,7 @@ from typing import TYPE_CHECKING, Any
 from ogm_lightning.errors import unknown_name
 from ogm_lightning.metrics.registry import METRICS
 from ogm_lightning.report.formats import csv_text, markdown_table, text_table
+from ogm_lightning.report.row import TableRow
 from ogm_lightning.report.skill import format_skill, is_skill_row
 
 if TYPE_CHECKING:
@@ -26,7 +27,8 @@ EXTRA_SUFFIX = "_extra"
 EXTRA_TITLE = "Blur, object and calibration metrics (occupancy)"
 CURVES_CSV = "curves.csv"
 CURVES_COLUMNS: tuple[str, ...] = ("run", "channel", "metric", "step", "mean", "std", "value", "n")
-"""Columns of :func:`curves_csv`: ``mean``/``std`` over sequences, ``value`` pooled over grids."""
+"""Columns of :func:`~ogm_lightning.report.curve_rows`: ``mean``/``std`` over sequences,
+``value`` pooled over grids."""
 COMPARISON_STEM = "comparison"
 
 MINUS = "\u2212"
@@ -35,25 +37,9 @@ Result = Mapping[str, Mapping[Any, Mapping[str, Any]]]
 """``OGMMetricCollection.compute()``: ``{"horizons": {(h, ch, m): {...}}, "steps": {...}}``."""
 
 
-
 def metric_order() -> tuple[str, ...]:
     """Every registered metric in display order (the registry's order)."""
     return tuple(METRICS)
-
-
-@dataclass
-class TableRow:
-    """One run's metrics at one horizon for one channel.
-
-    ``stats[m] = (mean, std, n)`` unscaled (MSE as a fraction, not x10^-2); ``change[m]`` the
-    per-cent change of the mean against the baseline row (``None``: baseline itself or undefined).
-    """
-
-    horizon: int
-    channel: str
-    stats: dict[str, tuple[float, float, int]]
-    run: str = ""
-    change: dict[str, float | None] = field(default_factory=dict)
 
 
 @dataclass

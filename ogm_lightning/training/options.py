@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from ogm_lightning.errors import ConfigError
+from ogm_lightning.evaluation import DEFAULT_AP_THRESHOLDS, DEFAULT_HORIZONS
 from ogm_lightning.metrics import metric_names
 from ogm_lightning.metrics.registry import check_metric_names
 
@@ -28,7 +29,7 @@ class TaskOptions:
     weight_decay: float = 0.0
     test_horizons: list[int] | None = None
     test_baseline: bool = True
-    ap_thresholds: int | None = 100
+    ap_thresholds: int | None = DEFAULT_AP_THRESHOLDS
     metrics: list[str] | None = None
     clamp_predictions: bool = True
 
@@ -41,7 +42,7 @@ class TaskOptions:
             raise ConfigError("model.context and model.horizon must be >= 1")
         if self.lr <= 0 or not 0 < self.lr_decay <= 1:
             raise ConfigError("model.lr must be > 0 and model.lr_decay in (0, 1]")
-        self.test_horizons = sorted(self.test_horizons or [5, 15])
+        self.test_horizons = sorted(self.test_horizons or DEFAULT_HORIZONS)
         if self.metrics is None:
             self.metrics = list(metric_names(None))
         else:

@@ -2,8 +2,8 @@
 
 Its hooks delegate: argument checks to :class:`~ogm_lightning.training.options.TaskOptions`, the
 head configuration to :mod:`~ogm_lightning.training.head_config`, NaN/inf handling to
-:class:`~ogm_lightning.training.nonfinite.NonFiniteGuard`, test metrics to
-:class:`~ogm_lightning.training.evaluation.TestEvaluator`.
+:class:`~ogm_lightning.training.nonfinite.NonFiniteGuard`, test and validation metrics to the
+evaluation core (:mod:`ogm_lightning.evaluation`).
 """
 
 from __future__ import annotations
@@ -19,20 +19,21 @@ from torch import Tensor, nn
 
 from ogm_lightning.channels import OCCUPANCY, channel_indices
 from ogm_lightning.errors import ConfigError
+from ogm_lightning.evaluation import (
+    DEFAULT_AP_THRESHOLDS,
+    BaselineSkill,
+    EvalSpec,
+    StepMSE,
+    TestEvaluator,
+    baseline_names,
+    future_frames,
+    prediction_batch,
+)
 from ogm_lightning.losses import HeadBalance
 from ogm_lightning.losses.weighting import change_weights, persistence_frames
-from ogm_lightning.metrics.skill import PersistenceSkill
 from ogm_lightning.models import BackboneConfig, ScheduledSampling, build_network
 from ogm_lightning.training import rng_state
 from ogm_lightning.training.divergence import DivergenceGuard
-from ogm_lightning.training.evaluation import (
-    StepMSE,
-    TestEvaluator,
-    eval_semantics,
-    prediction_batch,
-    task_collection,
-    task_semantics,
-)
 from ogm_lightning.training.head_config import (
     HeadConfig,
     as_dataclass,
@@ -68,7 +69,8 @@ class OGMTask(L.LightningModule):
         lr: Adam learning rate. lr_decay: exponential decay per epoch (the study: 0.977).
         weight_decay: Adam weight decay.
         test_horizons: horizons the test table averages over (the study: 5 and 15).
-        test_baseline: also score Persistence (the last observed frame) next to the model.
+        test_baseline: also score the registered baselines (Persistence: the last observed
+            frame; :mod:`ogm_lightning.evaluation.baselines`) next to the model.
         ap_thresholds: bins of the Average Precision metric (``None``: exact).
         metrics: registered metric names the test computes (``None``: all): the study's table
             and a second one of extra diagnostics (docs/metrics.md).
@@ -100,7 +102,7 @@ class OGMTask(L.LightningModule):
         weight_decay: float = 0.0,
         test_horizons: list[int] | None = None,
         test_baseline: bool = True,
-        ap_thresholds: int | None = 100,
+        ap_thresholds: int | None = DEFAULT_AP_THRESHOLDS,
         metrics: list[str] | None = None,
         on_nonfinite: str = "stop",
         clamp_predictions: bool = True,
@@ -147,8 +149,9 @@ class OGMTask(L.LightningModule):
         # Filled from the data set's class counts in setup() when class balance is asked for.
         self._balance: list[HeadBalance | None] = [None] * len(self.head_cfgs)
         self.val_mse = StepMSE(horizon)
-        # val/skill_<metric>: the model against Persistence on the same validation batches
-        self.val_skill = None if self.observes_targets else PersistenceSkill(ap_thresholds)
+        # val/skill_<metric>: the model against the strongest baseline on the same batches
+        baselines = self.evaluation_baselines()
+        self.val_skill = BaselineSkill(baselines, ap_thresholds) if baselines else None
         self.evaluator: TestEvaluator | None = None
         self.run_dir: Path | None = None
         # After ``test``: {run name: collection result} and the table built from it.
@@ -280,10 +283,11 @@ class OGMTask(L.LightningModule):
         loss, parts = self.compute_loss(preds, logits, target[:, 1:], ref)
         self._log_loss("val", loss, parts, inputs.shape[0], sync_dist=True)
         k = self.target_channels.index(OCCUPANCY) if OCCUPANCY in self.target_channels else 0
-        fut_p, fut_t = preds[:, self.context - 1 :, k].clamp(0, 1), target[:, self.context :, k]
+        fut_p, fut_t = future_frames(preds[:, :, k], target[:, :, k], self.context)
+        fut_p = fut_p.clamp(0, 1)
         self.val_mse.update(fut_p, fut_t)
         if self.val_skill is not None:
-            self.val_skill.update(fut_p, ref[:, self.context - 1 :, k], fut_t)
+            self.val_skill.update(fut_p, target[:, : self.context, k], fut_t)
 
     def on_validation_epoch_end(self) -> None:
         for key, value in self.val_mse.compute_and_reset().items():
@@ -294,16 +298,42 @@ class OGMTask(L.LightningModule):
             self.val_skill.reset()
 
     # ------------------------------------------------------------------ test: the two tables
-    def make_metric_collection(self, metrics: list[str] | None = None, **kwargs: Any) -> nn.Module:
-        """The test metrics for the heads' channels (:func:`.evaluation.task_collection`)."""
-        return task_collection(self, metrics, **kwargs)
+    @property
+    def model_name(self) -> str:
+        """The model's row label in the test tables: the backbone's name."""
+        return "persistence" if self.observes_targets else self.backbone_cfg.name
 
-    def eval_semantics(self, target: Tensor, extra: Tensor | None) -> Tensor | None:
-        """Object recall's ``(B, T, K, H, W)`` ground truth (:func:`.evaluation.task_semantics`)."""
-        return eval_semantics(task_semantics(self)[1], target, extra)
+    def evaluation_baselines(self) -> list[str]:
+        """The registered baselines scored beside the model (none for a model that sees its
+        targets); the batches carry no ego poses, so those that need them are left out."""
+        return [] if self.observes_targets else list(baseline_names(poses=False))
+
+    def eval_spec(self) -> EvalSpec:
+        """What the test scores (:class:`~ogm_lightning.evaluation.EvalSpec`): the heads'
+        channels, ``model.metrics``, ``model.test_horizons``, ``model.ap_thresholds``, the data
+        module's evaluation-only channels and its data set's ego footprint."""
+        dm = self.datamodule
+        manifest = getattr(dm, "manifest", None)
+        return EvalSpec(
+            self.target_channels,
+            metrics=self.metrics,
+            horizons=self.test_horizons,
+            ap_thresholds=self.ap_thresholds,
+            eval_channels=list(getattr(dm, "eval_channels_in_use", []) or []),
+            ego_mask=None if manifest is None else manifest.ego_mask(),
+        )
 
     def on_test_start(self) -> None:
-        self.evaluator = TestEvaluator.for_task(self)
+        dm = self.datamodule
+        two = dm is not None and getattr(dm, "short_test_split", None) is not None
+        self.evaluator = TestEvaluator(
+            self.eval_spec(),
+            context=self.context,
+            short_horizon=dm.horizon if two else None,
+            baselines=self.evaluation_baselines() if self.test_baseline else [],
+            clamp=self.clamp_predictions,
+            device=self.device,
+        )
 
     def test_step(self, batch: tuple[Tensor, ...], batch_idx: int, dataloader_idx: int = 0) -> None:
         assert self.evaluator is not None
@@ -312,8 +342,7 @@ class OGMTask(L.LightningModule):
 
     def on_test_epoch_end(self) -> None:
         assert self.evaluator is not None
-        name = "persistence" if self.observes_targets else self.backbone_cfg.name
-        self.test_results, self.test_report, headline = self.evaluator.report(name)
+        self.test_results, self.test_report, headline = self.evaluator.report(self.model_name)
         for key, value in headline.items():
             self.log(f"test/{key}", value, sync_dist=False)
         if self._trainer is not None:
@@ -326,7 +355,7 @@ class OGMTask(L.LightningModule):
 
     # ------------------------------------------------------------------ predict
     def predict_step(self, batch: tuple[Tensor, Tensor], batch_idx: int) -> dict[str, Tensor]:
-        """One batch for the prediction writer (:func:`.evaluation.prediction_batch`)."""
+        """One batch for the prediction writer (:func:`~ogm_lightning.evaluation.prediction_batch`)."""
         inputs, target = batch
         preds, _ = self(inputs, targets=target)
         indices = None

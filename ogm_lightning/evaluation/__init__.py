@@ -1,0 +1,55 @@
+"""The evaluation core, free of Lightning: what ``test``, ``score``, validation and the callbacks
+all score, with the same functions.
+
+* :mod:`.baselines`: the registry of baselines (Persistence first), each predicting the future
+  from the observed frames;
+* :class:`EvalSpec`: the metrics of an evaluation (channels, metrics, horizons, AP bins, object
+  classes, ego footprint) and the defaults :data:`DEFAULT_HORIZONS`,
+  :data:`DEFAULT_AP_THRESHOLDS`;
+* :class:`TestEvaluator`: the model and the baselines on the same sequences, one split or two;
+* :func:`result_tables`: the test table, a skill row of the model against each baseline;
+* :class:`StepMSE`, :class:`BaselineSkill`: validation's per-step MSE and skill;
+* :func:`score_predictions`: the test metrics of a predictions directory.
+"""
+
+from __future__ import annotations
+
+from ogm_lightning.evaluation.baselines import (
+    BASELINES,
+    Baseline,
+    baseline_names,
+    get_baseline,
+    persistence,
+    register_baseline,
+)
+from ogm_lightning.evaluation.evaluator import TestEvaluator, merged
+from ogm_lightning.evaluation.frames import future_frames, prediction_batch
+from ogm_lightning.evaluation.score import score_predictions
+from ogm_lightning.evaluation.semantics import semantic_source, semantic_truth
+from ogm_lightning.evaluation.spec import DEFAULT_AP_THRESHOLDS, DEFAULT_HORIZONS, EvalSpec
+from ogm_lightning.evaluation.tables import result_headline, result_tables
+from ogm_lightning.evaluation.validation import SKILL_METRICS, BaselineSkill, StepMSE
+
+__all__ = [
+    "BASELINES",
+    "DEFAULT_AP_THRESHOLDS",
+    "DEFAULT_HORIZONS",
+    "SKILL_METRICS",
+    "Baseline",
+    "BaselineSkill",
+    "EvalSpec",
+    "StepMSE",
+    "TestEvaluator",
+    "baseline_names",
+    "future_frames",
+    "get_baseline",
+    "merged",
+    "persistence",
+    "prediction_batch",
+    "register_baseline",
+    "result_headline",
+    "result_tables",
+    "score_predictions",
+    "semantic_source",
+    "semantic_truth",
+]
