@@ -119,8 +119,8 @@ class HorizonCurves(Callback):
         self._dm: Any = None
 
     def setup(self, trainer: L.Trainer, pl_module: L.LightningModule, stage: str) -> None:
-        if not callable(getattr(pl_module, "eval_spec", None)):
-            raise ConfigError("HorizonCurves: the task has no eval_spec() (use OGMTask)")
+        if not list(getattr(pl_module, "target_channels", [])):
+            raise ConfigError("HorizonCurves: the task has no target_channels (use OGMTask)")
         if stage != "fit" or not self.at_fit_end:
             return
         dm = common.datamodule_of(trainer, "HorizonCurves")

@@ -13,6 +13,7 @@ import pytest
 from helpers import TINY_MODEL, run_cli
 
 from ogm_lightning.data.predictions import load_predictions, validate_predictions
+from ogm_lightning.report.skill import is_skill_row
 
 pytestmark = pytest.mark.slow
 
@@ -44,7 +45,7 @@ def test_ddp_fit_test_predict_through_the_cli(tmp_path: Path, random_arrays_data
     assert counts, one[0].keys()
     for a, b in zip(one, ddp):
         for k in a:
-            if k in counts and a["run"] != "skill":  # the skill row is a ratio of two rows
+            if k in counts and not is_skill_row(a["run"]):  # a ratio of two rows
                 assert a[k] == b[k] == str(N_TEST), (k, a, b)  # no sample counted twice
             try:
                 x, y = float(a[k]), float(b[k])

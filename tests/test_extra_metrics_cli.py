@@ -47,7 +47,7 @@ def test_cli_test_prints_both_tables_and_report_joins_them(
     assert "persistence" in second and "predrnnpp" in second and "T = 15" in second
     tables = runs["b"] / "tables"
     rows = list(csv.DictReader(io.StringIO((tables / "metrics_extra.csv").read_text())))
-    assert {r["run"] for r in rows} == {"predrnnpp", "persistence", "skill"}
+    assert {r["run"] for r in rows} == {"predrnnpp", "persistence", "skill/persistence"}
     assert {r["channel"] for r in rows} == {"occupancy"}
     for m in EXTRA:
         assert f"{m}_mean" in rows[0] and f"{m}_n" in rows[0]

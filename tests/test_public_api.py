@@ -108,6 +108,26 @@ def test_models_losses_metrics_viz_never_import_lightning_or_each_other() -> Non
                 )
 
 
+def test_evaluation_report_data_studies_never_import_lightning() -> None:
+    # the evaluation core, the tables, the data (but its DataModule) and the toy studies run
+    # without Lightning; the evaluation core sits below training and the CLI
+    paths = [
+        p
+        for layer in ("evaluation", "report", "data", "studies")
+        for p in sorted((PKG / layer).rglob("*.py"))
+        if p.relative_to(PKG).as_posix() != "data/datamodule.py"
+    ]
+    assert any(p.parent.name == "evaluation" for p in paths), paths
+    above = ("ogm_lightning.training", "ogm_lightning.cli", "ogm_lightning.callbacks")
+    for path in paths:
+        for mod in _imports(path):
+            assert not mod.startswith(("lightning", "pytorch_lightning")), f"{path} imports {mod}"
+            if "evaluation" in path.parts:
+                assert not any(mod == a or mod.startswith(a + ".") for a in above), (
+                    f"{path} imports {mod}"
+                )
+
+
 def _module_name(path: Path) -> str:
     rel = path.relative_to(PKG.parent).with_suffix("")
     parts = rel.parts[:-1] if rel.name == "__init__" else rel.parts

@@ -1,4 +1,4 @@
-"""Skill against Persistence: the score, the validation logs and the test table's skill row."""
+"""Skill against the baselines: the score, the validation logs and the test table's skill rows."""
 
 from __future__ import annotations
 
@@ -9,9 +9,11 @@ import pytest
 import torch
 from test_report import result_for
 
-from ogm_lightning.metrics.skill import PersistenceSkill, skill_score
+from ogm_lightning.evaluation import BaselineSkill, persistence
+from ogm_lightning.evaluation.baselines import BASELINES, Baseline
+from ogm_lightning.metrics.skill import skill_score
 from ogm_lightning.report import build_tables, join_reports, read_table, write_table
-from ogm_lightning.report.skill import SKILL_RUN, add_skill_rows
+from ogm_lightning.report.skill import add_skill_rows, is_skill_row, skill_label
 from ogm_lightning.training.task import BackboneConfig, OGMTask
 
 
@@ -24,21 +26,54 @@ def test_skill_score_directions():
     assert t[0].item() == 0.5 and math.isnan(t[1].item())
 
 
-def test_persistence_skill_is_zero_for_persistence_and_matches_the_metrics():
+def test_baseline_skill_is_zero_for_persistence_and_matches_the_metrics():
     g = torch.Generator().manual_seed(0)
     target = (torch.randint(0, 3, (4, 5, 32, 32), generator=g) / 2).float()
-    last = target[:, :1].roll(1, dims=-1).expand_as(target)
-    tracker = PersistenceSkill(ap_thresholds=None)
-    tracker.update(last, last, target)
+    context = target[:, :3].roll(1, dims=-1)  # the observed frames: the last one is persisted
+    last = context[:, -1:].expand_as(target)
+    tracker = BaselineSkill(["persistence"], ap_thresholds=None)
+    tracker.update(last, context, target)
     out = tracker.compute()
     for m in ("mse", "ap", "object_recall"):
         assert out[f"skill_{m}"].item() == 0.0
     mse = (last - target).pow(2).mean().double()
     torch.testing.assert_close(out["persistence_mse"], mse, rtol=1e-6, atol=0)
     tracker.reset()
-    tracker.update(target, last, target)  # a perfect model
+    tracker.update(target, context, target)  # a perfect model
     out = tracker.compute()
     assert out["skill_mse"].item() == 1.0 and out["model_ap"].item() == 1.0
+
+
+def test_baseline_skill_is_against_the_strongest_baseline(monkeypatch: pytest.MonkeyPatch):
+    g = torch.Generator().manual_seed(1)
+    target = (torch.rand(3, 4, 16, 16, generator=g) > 0.7).float()
+    context = target[:, :2]
+
+    def oracle(ctx, horizon, *, poses=None, **options):  # the truth, blurred towards 0.5
+        return (0.5 + 0.8 * (target[:, None] - 0.5)).transpose(1, 2)[:, :horizon]
+
+    monkeypatch.setitem(BASELINES, "oracle", Baseline("oracle", oracle))
+    tracker = BaselineSkill(["persistence", "oracle"], ap_thresholds=None)
+    preds = 0.5 + 0.6 * (target - 0.5)  # better than Persistence, worse than the oracle in MSE
+    tracker.update(preds, context, target)
+    out = tracker.compute()
+    mse = {k: (v - target).pow(2).mean().double() for k, v in (
+        ("model", preds), ("oracle", 0.5 + 0.8 * (target - 0.5)),
+        ("persistence", context[:, -1:].expand_as(target)),
+    )}  # fmt: skip
+    for k, v in mse.items():
+        torch.testing.assert_close(out[f"{k}_mse"], v, rtol=1e-6, atol=1e-9)
+    strongest = min(mse["oracle"], mse["persistence"])
+    torch.testing.assert_close(out["skill_mse"], 1 - mse["model"] / strongest, rtol=1e-6, atol=1e-9)
+    assert out["skill_mse"] < 0  # the oracle wins: skill is against it, not against Persistence
+
+
+def test_persistence_baseline_repeats_the_last_observed_frame():
+    ctx = torch.arange(2 * 3 * 1 * 2 * 2, dtype=torch.float32).reshape(2, 3, 1, 2, 2)
+    out = persistence(ctx, 4)
+    assert out.shape == (2, 4, 1, 2, 2)
+    for t in range(4):
+        torch.testing.assert_close(out[:, t], ctx[:, -1], rtol=0, atol=0)
 
 
 def test_validation_logs_skill(tiny_dataset, tmp_path):
@@ -66,28 +101,33 @@ def test_validation_logs_skill(tiny_dataset, tmp_path):
 
 def test_skill_row_in_the_table_written_read_and_joined(tmp_path: Path):
     table = add_skill_rows(
-        build_tables({"l1": result_for("l1"), "persistence": result_for("ssim")}), "l1"
+        build_tables({"l1": result_for("l1"), "persistence": result_for("ssim")}),
+        "l1",
+        ["persistence", "absent"],  # a baseline without rows adds none
     )
+    skill = skill_label("persistence")
+    assert skill == "skill/persistence" and is_skill_row(skill) and is_skill_row(f"a/{skill}")
+    assert not is_skill_row("persistence") and not is_skill_row("l1/persistence")
     runs = [(r.horizon, r.run) for r in table.entries]
     assert runs == [
         (5, "l1"),
         (5, "persistence"),
-        (5, SKILL_RUN),
+        (5, skill),
         (15, "l1"),
         (15, "persistence"),
-        (15, SKILL_RUN),
+        (15, skill),
     ]
     row = table.entries[2]
     # lower is better: L1 worse than the stand-in "persistence" row
     assert row.stats["mse"][0] == pytest.approx(1 - 1.64 / 1.57, rel=1e-12)
     assert row.stats["ap"][0] == pytest.approx(0.948 / 0.951 - 1, rel=1e-12)
     md = table.to_markdown()
-    skill_line = [line for line in md.splitlines() if f"| {SKILL_RUN} |" in line][0]
+    skill_line = [line for line in md.splitlines() if f"| {skill} |" in line][0]
     assert "−0.045" in skill_line and "±" not in skill_line  # no scale, no std
     write_table(table, tmp_path / "a")
     back = read_table(tmp_path / "a")
-    assert back.entries[2].run == SKILL_RUN
+    assert back.entries[2].run == skill
     assert back.entries[2].stats["mse"][0] == row.stats["mse"][0]
     joined = join_reports([tmp_path / "a"], names=["a"])
-    skill_rows = [r for r in joined.entries if r.run == f"a/{SKILL_RUN}"]
+    skill_rows = [r for r in joined.entries if r.run == f"a/{skill}"]
     assert len(skill_rows) == 2 and all(v is None for v in skill_rows[0].change.values())
