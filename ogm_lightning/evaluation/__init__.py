@@ -8,7 +8,8 @@ all score, with the same functions.
   :data:`DEFAULT_AP_THRESHOLDS`;
 * :class:`TestEvaluator`: the model and the baselines on the same sequences, one split or two;
 * :func:`result_tables`: the test table, a skill row of the model against each baseline;
-* :class:`StepMSE`, :class:`BaselineSkill`: validation's per-step MSE and skill;
+* :class:`LossMean`, :class:`StepMSE`, :class:`BaselineSkill`: validation's loss, per-step MSE
+  and skill;
 * :func:`score_predictions`: the test metrics of a predictions directory.
 """
 
@@ -28,7 +29,7 @@ from ogm_lightning.evaluation.score import score_predictions
 from ogm_lightning.evaluation.semantics import semantic_source, semantic_truth
 from ogm_lightning.evaluation.spec import DEFAULT_AP_THRESHOLDS, DEFAULT_HORIZONS, EvalSpec
 from ogm_lightning.evaluation.tables import result_headline, result_tables
-from ogm_lightning.evaluation.validation import SKILL_METRICS, BaselineSkill, StepMSE
+from ogm_lightning.evaluation.validation import SKILL_METRICS, BaselineSkill, LossMean, StepMSE
 
 __all__ = [
     "BASELINES",
@@ -38,6 +39,7 @@ __all__ = [
     "Baseline",
     "BaselineSkill",
     "EvalSpec",
+    "LossMean",
     "StepMSE",
     "TestEvaluator",
     "baseline_names",

@@ -1,6 +1,7 @@
-"""Validation's own metrics: the MSE per future step (:class:`StepMSE`) and the model's skill
-against the registered baselines (:class:`BaselineSkill`), pooled over the epoch and exact
-under DDP (torchmetrics' sum states)."""
+"""Validation's own metrics: the loss (:class:`LossMean`), the MSE per future step
+(:class:`StepMSE`) and the model's skill against the registered baselines
+(:class:`BaselineSkill`), pooled over the epoch and exact under DDP (torchmetrics' sum states,
+whatever share of the split each rank holds)."""
 
 from __future__ import annotations
 
@@ -10,17 +11,57 @@ from typing import Any
 import torch
 from torch import Tensor, nn
 
+from torchmetrics import MeanMetric
+
 from ogm_lightning.evaluation.baselines import get_baseline
 from ogm_lightning.metrics import MSE
 from ogm_lightning.metrics.grid_metrics import AveragePrecision
 from ogm_lightning.metrics.objects import OCCUPIED_CLASS, ObjectRecall
 from ogm_lightning.metrics.skill import skill_score
 
-__all__ = ["SKILL_METRICS", "BaselineSkill", "StepMSE"]
+__all__ = ["SKILL_METRICS", "BaselineSkill", "LossMean", "StepMSE"]
 
 SKILL_METRICS: dict[str, bool] = {"mse": False, "ap": True, "object_recall": True}
 """The metrics validation scores against the baselines, with their direction (higher is
 better)."""
+
+
+class LossMean(nn.Module):
+    """The validation loss and, with several heads, each head's, averaged over the sequences of
+    the epoch (each batch weighted by its size).
+
+    Float sums of loss × sequences and of sequences, so the mean is exact under DDP when ranks
+    hold different numbers of sequences (Lightning's ``self.log(..., sync_dist=True)`` averages
+    the ranks' integer batch counts, which is not).
+
+    Args:
+        heads: the heads' names.
+    """
+
+    def __init__(self, heads: Sequence[str]) -> None:
+        super().__init__()
+        self.total = MeanMetric()
+        self.parts = nn.ModuleDict({h: MeanMetric() for h in heads} if len(heads) > 1 else {})
+
+    def update(self, loss: Tensor, parts: Mapping[str, Tensor], batch_size: int) -> None:
+        """Add one batch: the total ``loss`` and the ``parts`` per head (scalars, means over the
+        batch's ``batch_size`` sequences)."""
+        self.total.update(loss.detach(), weight=batch_size)
+        for name, metric in self.parts.items():
+            metric.update(parts[name].detach(), weight=batch_size)
+
+    def compute_and_reset(self) -> dict[str, Tensor]:
+        """``{"val/loss": mean}`` and ``"val/loss_<head>"`` per head (with several); empty when
+        nothing was added."""
+        out = {}
+        if self.total.update_called:
+            out["val/loss"] = self.total.compute()
+            for name, metric in self.parts.items():
+                out[f"val/loss_{name}"] = metric.compute()
+        self.total.reset()
+        for metric in self.parts.values():
+            metric.reset()
+        return out
 
 
 class StepMSE(nn.Module):

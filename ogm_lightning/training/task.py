@@ -23,6 +23,7 @@ from ogm_lightning.evaluation import (
     DEFAULT_AP_THRESHOLDS,
     BaselineSkill,
     EvalSpec,
+    LossMean,
     StepMSE,
     TestEvaluator,
     baseline_names,
@@ -148,6 +149,7 @@ class OGMTask(L.LightningModule):
         self.divergence = DivergenceGuard(divergence_factor, output_band)
         # Filled from the data set's class counts in setup() when class balance is asked for.
         self._balance: list[HeadBalance | None] = [None] * len(self.head_cfgs)
+        self.val_loss = LossMean(names)
         self.val_mse = StepMSE(horizon)
         # val/skill_<metric>: the model against the strongest baseline on the same batches
         baselines = self.evaluation_baselines()
@@ -281,7 +283,7 @@ class OGMTask(L.LightningModule):
         self.guard.validation(preds, logits, self.global_step, batch_idx)
         ref = persistence_frames(target, self.context)
         loss, parts = self.compute_loss(preds, logits, target[:, 1:], ref)
-        self._log_loss("val", loss, parts, inputs.shape[0], sync_dist=True)
+        self.val_loss.update(loss, parts, inputs.shape[0])
         k = self.target_channels.index(OCCUPANCY) if OCCUPANCY in self.target_channels else 0
         fut_p, fut_t = future_frames(preds[:, :, k], target[:, :, k], self.context)
         fut_p = fut_p.clamp(0, 1)
@@ -290,6 +292,8 @@ class OGMTask(L.LightningModule):
             self.val_skill.update(fut_p, target[:, : self.context, k], fut_t)
 
     def on_validation_epoch_end(self) -> None:
+        for key, value in self.val_loss.compute_and_reset().items():
+            self.log(key, value, prog_bar=key == "val/loss")
         for key, value in self.val_mse.compute_and_reset().items():
             self.log(key, value, prog_bar=key == "val/mse")
         if self.val_skill is not None and self.val_skill.updated:
