@@ -10,7 +10,6 @@ from typing import Any
 
 import torch
 from torch import Tensor, nn
-
 from torchmetrics import MeanMetric
 
 from ogm_lightning.evaluation.baselines import get_baseline
