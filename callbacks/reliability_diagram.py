@@ -14,6 +14,7 @@ from lightning.pytorch.callbacks import Callback
 from ogm_lightning import viz
 from ogm_lightning.callbacks import _common as common
 from ogm_lightning.errors import ConfigError, ShapeError
+from ogm_lightning.evaluation import BASELINES
 
 METRIC = "ece"
 """The registry's calibration metric, whose pooled bin data the collection keeps."""
@@ -66,7 +67,7 @@ def reliability_plot(
         ok = np.isfinite(conf) & np.isfinite(freq) & (count > 0)
         ece = rel.get("ece")
         label = run if ece is None or not math.isfinite(float(ece)) else f"{run} (ECE {ece:.3f})"
-        dashed = run == "persistence"
+        dashed = run in BASELINES
         colour = "0.45" if dashed else f"C{i % 10}"
         top.plot(
             conf[ok],
@@ -108,7 +109,7 @@ class ReliabilityDiagram(Callback):
 
     Reads the calibration metric's pooled bin data from the task's test results (the same cells
     as the ECE of the extra table: ground truth certain, i.e. free or occupied), one line for
-    the model and one for the persistence baseline when the task evaluated it. Writes
+    the model and one per baseline (dashed) when the task evaluated them. Writes
     ``<run_dir>/media/reliability_diagram/test_T<h>.png`` and logs it as
     ``test/reliability_diagram`` to the loggers that take images (W&B, TensorBoard).
 

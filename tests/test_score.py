@@ -52,7 +52,7 @@ def test_score_equals_test_on_the_same_sequences(tiny_dataset: Path, tmp_path: P
 
 
 def test_score_errors(tmp_path: Path) -> None:
-    from ogm_lightning.cli.score import score_predictions
+    from ogm_lightning.evaluation import score_predictions
 
     p = run_cli("score", str(tmp_path / "nope"), cwd=tmp_path, check=False)
     assert p.returncode == 2 and "does not exist" in p.stderr and "Traceback" not in p.stderr
