@@ -1,5 +1,6 @@
 """Training: the LightningModule (:class:`~ogm_lightning.training.task.OGMTask`), its head
-configuration, test evaluation, the non-finite guard, random state and checkpoints.
+configuration, the non-finite guard, random state and checkpoints; its test and validation
+metrics come from :mod:`ogm_lightning.evaluation`.
 
-Imports ``models``, ``losses``, ``metrics`` and ``data``; never ``cli``.
+Imports ``evaluation``, ``models``, ``losses``, ``metrics`` and ``data``; never ``cli``.
 """
