@@ -131,3 +131,43 @@ def test_skill_row_in_the_table_written_read_and_joined(tmp_path: Path):
     joined = join_reports([tmp_path / "a"], names=["a"])
     skill_rows = [r for r in joined.entries if r.run == f"a/{skill}"]
     assert len(skill_rows) == 2 and all(v is None for v in skill_rows[0].change.values())
+
+
+def test_the_evaluator_scores_every_registered_baseline_with_a_skill_row_each(
+    monkeypatch: pytest.MonkeyPatch,
+):
+    from ogm_lightning.errors import DataError
+    from ogm_lightning.evaluation import EvalSpec, TestEvaluator, baseline_names, result_tables
+
+    def zeros(ctx, horizon, *, poses=None, **options):  # predicts empty space everywhere
+        return ctx.new_zeros(ctx.shape[0], horizon, *ctx.shape[2:])
+
+    def needs_poses(ctx, horizon, *, poses=None, **options):
+        raise AssertionError("a baseline that needs poses is not scored without them")
+
+    monkeypatch.setitem(BASELINES, "zeros", Baseline("zeros", zeros))
+    monkeypatch.setitem(BASELINES, "posed", Baseline("posed", needs_poses, needs_poses=True))
+    assert baseline_names(poses=False) == ("persistence", "zeros")
+    g = torch.Generator().manual_seed(2)
+    target = (torch.rand(3, 7, 1, 16, 16, generator=g) > 0.6).float()  # τ = 3, 4 future frames
+    preds = torch.rand(3, 6, 1, 16, 16, generator=g)
+    spec = EvalSpec(["occupancy"], metrics=["mse"], horizons=[2, 4])
+    ev = TestEvaluator(spec, context=3, baselines=baseline_names(poses=False))
+    with pytest.raises(DataError, match="give 1 future frames"):
+        ev.update(preds[:, :3], target[:, :4])
+    ev.update(preds, target)
+    results = ev.results("model")
+    assert list(results) == ["model", "persistence", "zeros"]
+    fut = target[:, 3:]
+    errors = {"model": preds[:, 2:] - fut, "persistence": target[:, 2:3] - fut, "zeros": -fut}
+    for run, diff in errors.items():  # brute force: per-sequence MSE, then the mean
+        for h in (2, 4):
+            per_seq = diff[:, :h].pow(2).mean(dim=(1, 2, 3, 4))
+            got = results[run]["horizons"][(h, "occupancy", "mse")]["mean"]
+            torch.testing.assert_close(float(got), per_seq.mean().item(), rtol=1e-5, atol=1e-7)
+    table = result_tables(results, "model")
+    runs = [r.run for r in table.entries if r.horizon == 4]
+    assert runs == ["model", "persistence", "zeros", "skill/persistence", "skill/zeros"]
+    mse = {r.run: r.stats["mse"][0] for r in table.entries if r.horizon == 4}
+    for b in ("persistence", "zeros"):
+        assert mse[f"skill/{b}"] == pytest.approx(1 - mse["model"] / mse[b], rel=1e-12)
