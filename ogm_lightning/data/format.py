@@ -10,6 +10,9 @@ Layout::
       val.npy             ...
       test.npy
       test_long.npy
+      train.poses.npy     optional per-frame arrays of a split, listed in the manifest's
+      train.flow.npy      ``"arrays"`` (see "Optional arrays" below)
+      train.instances.npy
 
 Arrays are plain ``.npy`` files so that they can be memory-mapped (``np.load(mmap_mode="r")``):
 several DataLoader workers share the page cache instead of copying the data set.
@@ -24,13 +27,38 @@ Ego footprint
 ego origin and aligned with its forward axis (cells: divide by ``cell_size``); ``"ego": null``
 says the data hold no ego vehicle (the toy world). The field is required. Read it as
 :attr:`Manifest.ego`.
+
+Optional arrays
+---------------
+``"arrays": [...]`` (required field, possibly empty) names the optional per-frame arrays every
+split of the data set has, each in ``<split>.<name>.npy`` aligned with the split's sequences and
+frames (``N`` sequences of ``T`` frames):
+
+* ``poses``: float64 ``(N, T, 3)``, the pose ``(x, y, yaw)`` of each frame's grid (its ego
+  origin and forward axis, :mod:`~ogm_lightning.data.geometry`) in a fixed frame of the
+  sequence's recording: metres and radians, yaw wrapped to ``[-pi, pi)``. Every window of one
+  recording shares that frame; only differences between frames of one sequence mean anything.
+* ``flow``: float16 ``(N, T, 2, H, W)``, the true backward flow ``(flow_x, flow_y)`` in cells
+  (``x``: towards larger columns, ``y``: towards larger rows) in the ego-centred grids, ego
+  motion included: the point under the centre ``c`` of a cell of frame ``t`` lay at
+  ``c - flow[t, :, c]`` of frame ``t - 1``'s grid. On an object's cells it follows the object;
+  everywhere else (the static world, free and unknown space) it is the ego's motion alone
+  (:func:`ego_flow` of the two poses), so ``flow - ego_flow`` is the objects' own motion
+  expressed in frame ``t``'s grid, zero off objects. Frame 0 of a sequence holds the motion
+  since the recording's previous frame, zero when the recording has none.
+* ``instances``: uint16 ``(N, T, H, W)``, the object whose footprint covers each cell (``0``: no
+  object; ids are unique within a recording). It comes with ``flow``: objects seen in the last
+  context frame are *observed*, the rest *occluded* (:func:`observed_codes`).
+
+``poses`` needs no other array; ``flow`` and ``instances`` are written together.
 """
 
 from __future__ import annotations
 
 import json
+import math
 import os
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -41,15 +69,28 @@ import torch
 from ogm_lightning.channels import (
     CHANNELS,
     DEFAULT_EGO_FOOTPRINT_M,
+    OCCUPANCY_THRESHOLDS,
     STORAGE_DTYPE,
     STORAGE_SCALE,
 )
-from ogm_lightning.data.geometry import rectangle_mask
+from ogm_lightning.data.geometry import (
+    cell_centres,
+    metric_to_grid,
+    rectangle_mask,
+    relative_pose,
+    to_parent,
+)
 from ogm_lightning.errors import ConfigError, DataError
 
-FORMAT_VERSION = 2
+FORMAT_VERSION = 3
 SPLITS: tuple[str, ...] = ("train", "val", "test", "test_long")
 MANIFEST = "manifest.json"
+
+OPTIONAL_ARRAYS: dict[str, str] = {"poses": "float64", "flow": "float16", "instances": "uint16"}
+"""Optional per-frame arrays of the format (module docstring) and their stored dtype."""
+
+OBJECT_NONE, OBJECT_OBSERVED, OBJECT_OCCLUDED = 0, 1, 2
+"""Codes of :func:`observed_codes`: no object, an object seen at the context's end, one not."""
 
 
 @dataclass
@@ -94,6 +135,7 @@ class Manifest:
     dtype: str = STORAGE_DTYPE
     extra: dict[str, Any] = field(default_factory=dict)
     ego: tuple[float, float] | None = DEFAULT_EGO_FOOTPRINT_M
+    arrays: tuple[str, ...] = ()
 
     @property
     def path(self) -> Path:
@@ -101,6 +143,18 @@ class Manifest:
 
     def split_path(self, split: str) -> Path:
         return self.root / self.splits[split].file
+
+    def array_path(self, split: str, name: str) -> Path:
+        """File of the optional array ``name`` of ``split`` (``<split>.<name>.npy``)."""
+        return self.root / array_file(split, name)
+
+    def array_shape(self, split: str, name: str) -> tuple[int, ...]:
+        """The shape the optional array ``name`` of ``split`` has (module docstring)."""
+        info = self.splits[split]
+        n, t = info.num_sequences, info.sequence_length
+        return {"poses": (n, t, 3), "flow": (n, t, 2, *self.grid_shape)}.get(
+            name, (n, t, *self.grid_shape)
+        )
 
     def ego_mask(self) -> torch.Tensor | None:
         """``(H, W)`` bool tensor of the ego footprint's cells (cell centres inside the ``ego``
@@ -125,9 +179,31 @@ class Manifest:
             "generator": self.generator,
             "seed": self.seed,
             "ego": ego_to_json(self.ego),
+            "arrays": list(self.arrays),
             "class_counts": self.class_counts,
             **({"extra": self.extra} if self.extra else {}),
         }
+
+
+def array_file(split: str, name: str) -> str:
+    """File name of the optional array ``name`` of ``split``."""
+    return f"{split}.{name}.npy"
+
+
+def check_arrays(names: Sequence[str], where: str) -> tuple[str, ...]:
+    """``names`` as a tuple in :data:`OPTIONAL_ARRAYS` order, checked: known names, no repeats,
+    ``flow`` and ``instances`` together; :class:`DataError` naming ``where`` otherwise."""
+    names = list(names)
+    unknown = [n for n in names if n not in OPTIONAL_ARRAYS]
+    if unknown or len(set(names)) != len(names):
+        raise DataError(
+            f"{where}: optional arrays {names} should be distinct names of {list(OPTIONAL_ARRAYS)}"
+        )
+    if ("flow" in names) != ("instances" in names):
+        raise DataError(
+            f"{where}: optional arrays 'flow' and 'instances' come together, got {names}"
+        )
+    return tuple(n for n in OPTIONAL_ARRAYS if n in names)
 
 
 def ego_to_json(ego: tuple[float, float] | None) -> dict[str, float] | None:
@@ -154,9 +230,7 @@ def check_ego(
 
 def _ego_from_json(raw: Mapping[str, Any], path: Path) -> tuple[float, float] | None:
     if "ego" not in raw:
-        raise DataError(
-            f'{path}: missing field \'ego\' (null or {{"length_m": L, "width_m": W}})'
-        )
+        raise DataError(f'{path}: missing field \'ego\' (null or {{"length_m": L, "width_m": W}})')
     ego = raw["ego"]
     if ego is None:
         return None
@@ -170,7 +244,9 @@ def _ego_from_json(raw: Mapping[str, Any], path: Path) -> tuple[float, float] | 
     return (length, width)
 
 
-def require_field(obj: Mapping[str, Any], key: str, typ: type | tuple[type, ...], where: str) -> Any:
+def require_field(
+    obj: Mapping[str, Any], key: str, typ: type | tuple[type, ...], where: str
+) -> Any:
     """``obj[key]``, checked to be of ``typ`` (a bool is never an int); a :class:`DataError`
     naming ``where`` and the field otherwise."""
     if key not in obj:
@@ -249,6 +325,10 @@ def load_manifest(root: str | os.PathLike) -> Manifest:
         if Path(f).name != f:
             raise DataError(f"{where}: file {f!r} must be a plain file name inside {root}")
         splits[name] = SplitInfo(n, t, f)
+    arrays = require_field(raw, "arrays", list, str(path))
+    if not all(isinstance(a, str) for a in arrays):
+        raise DataError(f"{path}: field 'arrays' should be a list of names, got {arrays}")
+    arrays = check_arrays(arrays, f"{path}: field 'arrays'")
     counts = raw.get("class_counts", {})
     if not isinstance(counts, dict):
         raise DataError(f"{path}: field 'class_counts' should be an object")
@@ -266,6 +346,7 @@ def load_manifest(root: str | os.PathLike) -> Manifest:
         format_version=version,
         extra=raw.get("extra", {}),
         ego=_ego_from_json(raw, path),
+        arrays=arrays,
     )
 
 
@@ -389,3 +470,81 @@ def open_split(manifest: Manifest, split: str) -> np.ndarray:
         )
     return arr
 
+
+def open_array(manifest: Manifest, split: str, name: str) -> np.ndarray:
+    """Memory-map the optional array ``name`` of ``split`` read-only, its header checked.
+
+    Returns:
+        ``np.memmap`` of the dtype and shape of :data:`OPTIONAL_ARRAYS` (module docstring).
+
+    Raises:
+        DataError: the data set has no such array (the manifest's ``arrays``), the file is
+            missing or truncated, or its dtype / shape disagree with the manifest.
+    """
+    if name not in manifest.arrays:
+        raise DataError(
+            f"{manifest.path}: the data set has no optional array {name!r} "
+            f"(field 'arrays': {list(manifest.arrays)})"
+        )
+    if split not in manifest.splits:
+        raise DataError(f"{manifest.path}: split {split!r} is missing")
+    path = manifest.array_path(split, name)
+    arr = open_npy(path, declared_in=f"{manifest.path} field 'arrays' for split {split!r}")
+    dtype = OPTIONAL_ARRAYS[name]
+    if arr.dtype != np.dtype(dtype):
+        raise DataError(f"{path}: dtype {arr.dtype}, expected {dtype} for the array {name!r}")
+    expected = manifest.array_shape(split, name)
+    if tuple(arr.shape) != expected:
+        raise DataError(
+            f"{path}: shape {tuple(arr.shape)} disagrees with {manifest.path} (expected {expected}: "
+            f"split {split!r} has {expected[0]} sequences of {expected[1]} frames)"
+        )
+    return arr
+
+
+def ego_flow(
+    previous: np.ndarray, current: np.ndarray, grid_shape: tuple[int, int], cell_size: float
+) -> np.ndarray:
+    """The flow of the static world between two ego-centred grids: ``(2, H, W)`` float64
+    ``(flow_x, flow_y)`` in cells, the convention of the ``flow`` array (module docstring).
+
+    Args:
+        previous: pose ``(3,)`` of frame ``t - 1``'s grid (``poses[t - 1]``).
+        current: pose ``(3,)`` of frame ``t``'s grid, in the same fixed frame.
+        grid_shape: ``(H, W)``.
+        cell_size: metres per cell.
+    """
+    centres = cell_centres(grid_shape, cell_size)
+    # cell centres of frame t expressed in frame t-1's ego frame, then in its grid
+    before = metric_to_grid(
+        to_parent(centres, relative_pose(previous, current)), grid_shape, cell_size
+    )
+    now = metric_to_grid(centres, grid_shape, cell_size)
+    d = now - before  # (H, W, 2) = (d_row, d_col)
+    return np.stack([d[..., 1], d[..., 0]])
+
+
+def observed_codes(instances: np.ndarray, occupancy: np.ndarray, context: int) -> np.ndarray:
+    """Which object cells are observed and which occluded, relative to a sequence's context end.
+
+    An object (instance id) is *observed* when at least one cell of its footprint is occupied
+    (stored occupancy at or above the occupied threshold of
+    :data:`~ogm_lightning.channels.OCCUPANCY_THRESHOLDS`) in frame ``context - 1``, the last
+    context frame; every other object is *occluded* (not yet seen, or hidden).
+
+    Args:
+        instances: ``(T, H, W)`` uint16 instance ids (``0``: no object).
+        occupancy: ``(T, H, W)`` stored occupancy, uint8 in ``[0, STORAGE_SCALE]``.
+        context: observed frames, ``1 <= context <= T``.
+
+    Returns:
+        ``(T, H, W)`` uint8: :data:`OBJECT_NONE` off objects, :data:`OBJECT_OBSERVED` on the
+        cells of observed objects, :data:`OBJECT_OCCLUDED` on those of occluded ones, in every
+        frame.
+    """
+    last = context - 1
+    seen = instances[last][occupancy[last] >= math.ceil(OCCUPANCY_THRESHOLDS[1] * STORAGE_SCALE)]
+    seen = np.unique(seen[seen > 0])
+    out = np.where(instances > 0, OBJECT_OCCLUDED, OBJECT_NONE).astype(np.uint8)
+    out[np.isin(instances, seen)] = OBJECT_OBSERVED
+    return out

@@ -4,6 +4,9 @@ A world produces *recordings* (e.g. 30 s of traffic); recordings are cut into no
 windows (10 frames for train/val/test, 20 for the long test). Whole recordings are assigned to one
 split, so no window of one split shares frames with another split.
 
+Every window is written with its frames' ego poses (the format's ``poses`` array); with
+``SyntheticConfig.flow`` also with the true flow and instance grids (``flow``, ``instances``).
+
 Every recording gets its own seed from ``np.random.SeedSequence(seed)``, so the bytes on disk depend
 only on the seed and the settings, not on the number of worker processes.
 """
@@ -23,6 +26,7 @@ from typing import Any
 import numpy as np
 
 from ogm_lightning.data.format import FORMAT_VERSION, SPLITS
+from ogm_lightning.data.worlds.recording import WorldRecording
 from ogm_lightning.data.writer import DatasetWriter
 from ogm_lightning.errors import ConfigError
 
@@ -49,6 +53,8 @@ class SyntheticConfig:
         grid_size: cells per side. cell_size: metres per cell.
         seed: master seed.
         world_params: extra keyword arguments for the world.
+        flow: also write the true backward flow and instance grids (the format's ``flow`` and
+            ``instances`` arrays, about 0.6 times the grids' bytes); poses are always written.
     """
 
     world: str = "evidential"
@@ -65,6 +71,7 @@ class SyntheticConfig:
     cell_size: float = 1 / 3
     seed: int = 0
     world_params: dict[str, Any] = field(default_factory=dict)
+    flow: bool = False
 
     def resolved(self) -> SyntheticConfig:
         """Copy with the world defaults filled in and the settings checked."""
@@ -154,14 +161,16 @@ def plan_splits(cfg: SyntheticConfig) -> _Plan:
 
 
 def _make_recording(
-    args: tuple[str, dict[str, Any], np.random.SeedSequence, int, float, int, float],
-) -> np.ndarray:
-    world, params, seed_seq, frames, interval, grid, cell = args
+    args: tuple[str, dict[str, Any], np.random.SeedSequence, int, float, int, float, bool],
+) -> WorldRecording:
+    world, params, seed_seq, frames, interval, grid, cell, flow = args
     from ogm_lightning.data.worlds import build_world
 
     fn = build_world(world)
     rng = np.random.default_rng(seed_seq)
-    return fn(rng, frames, frame_interval=interval, grid_size=grid, cell_size=cell, **params)
+    return fn(
+        rng, frames, frame_interval=interval, grid_size=grid, cell_size=cell, flow=flow, **params
+    )
 
 
 def generate_dataset(
@@ -198,6 +207,7 @@ def generate_dataset(
             cfg.frame_interval,
             cfg.grid_size,
             cfg.cell_size,
+            cfg.flow,
         )
         for s in seeds
     ]
@@ -225,6 +235,7 @@ def generate_dataset(
         seed=cfg.seed,
         overwrite=overwrite,
         ego_footprint=WORLD_PARAMS[cfg.world](**cfg.world_params).ego_footprint(),
+        arrays=("poses", "flow", "instances") if cfg.flow else ("poses",),
     ) as writer:
         for split, _per, length, _recs, n in plan.rows:
             writer.create_split(split, n, length)
@@ -232,16 +243,19 @@ def generate_dataset(
             for i, rec in enumerate(_run(jobs, workers)):
                 split, first, take, length = targets[i]
                 for w in range(take):
-                    writer.write(
-                        split, first + w, np.ascontiguousarray(rec[w * length : (w + 1) * length])
-                    )
+                    cut = slice(w * length, (w + 1) * length)
+                    arrays = {"poses": rec.poses[cut]}
+                    if cfg.flow:
+                        assert rec.flow is not None and rec.instances is not None
+                        arrays.update(flow=rec.flow[cut], instances=rec.instances[cut])
+                    writer.write(split, first + w, np.ascontiguousarray(rec.grids[cut]), **arrays)
                 advance()
                 if on_progress is not None:
                     on_progress(i + 1, len(jobs))
     return Path(out_dir)
 
 
-def _run(jobs: list, workers: int) -> Iterator[np.ndarray]:
+def _run(jobs: list, workers: int) -> Iterator[WorldRecording]:
     if workers <= 1 or len(jobs) <= 1:
         for j in jobs:
             yield _make_recording(j)

@@ -13,7 +13,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from ogm_lightning.channels import SEMANTIC_CLASSES, STORAGE_SCALE
-from ogm_lightning.data.format import Manifest, NpyRows, load_manifest, open_split
+from ogm_lightning.data.format import Manifest, NpyRows, load_manifest, open_array, open_split
 from ogm_lightning.errors import DataError
 
 # Roughly 64 MiB of uint8 per chunk.
@@ -35,7 +35,8 @@ def validate_dataset(
         min_length: per split, the minimum sequence length needed (``context + horizon``).
         deep: also scan every value: range ``[0, STORAGE_SCALE]``, semantic channels one-hot
             (exactly one class at full scale per cell) or all zero when the manifest marks them
-            absent.
+            absent; the optional arrays (:func:`check_optional_values`). Without ``deep`` the
+            optional arrays' headers are still checked against the manifest.
 
     Raises:
         DataError: on the first problem found.
@@ -52,7 +53,75 @@ def validate_dataset(
             )
         if deep:
             _check_values(manifest, split, arr)
+        for name in manifest.arrays:
+            open_array(manifest, split, name)
+            if deep:
+                _check_optional(manifest, split, name)
     return manifest
+
+
+# A flow beyond this many grid sides per frame is no motion of anything on the grid.
+_MAX_FLOW_GRIDS = 1.0
+
+
+def _check_optional(manifest: Manifest, split: str, name: str) -> None:
+    path = manifest.array_path(split, name)
+    rows = NpyRows(path)
+    per_seq = max(1, int(np.prod(rows.shape[1:])) * rows.dtype.itemsize)
+    step = max(1, _CHUNK_BYTES // per_seq)
+    for start in range(0, len(rows), step):
+        check_optional_values(
+            name,
+            rows[start : start + step],
+            grid_shape=manifest.grid_shape,
+            where=str(path),
+            first_index=start,
+        )
+
+
+def check_optional_values(
+    name: str,
+    chunk: np.ndarray,
+    *,
+    grid_shape: tuple[int, int],
+    where: str,
+    first_index: int = 0,
+) -> None:
+    """Check the values of sequences ``(n, T, ...)`` of the optional array ``name``
+    (:mod:`ogm_lightning.data.format`): ``poses`` finite with yaw in ``[-pi, pi)``; ``flow``
+    finite and at most one grid side (``max(H, W)`` cells) per frame in each component;
+    ``instances`` needs no value check (every uint16 is an id).
+
+    Raises:
+        DataError: naming ``where``, the sequence (``first_index`` + position in ``chunk``), the
+            frame (and cell) and the value found.
+    """
+    if name == "poses":
+        bad = ~np.isfinite(chunk).all(axis=-1)
+        if bad.any():
+            n, t = np.argwhere(bad)[0]
+            raise DataError(
+                f"{where}: pose {chunk[n, t].tolist()} is not finite at sequence "
+                f"{first_index + n}, frame {t} (expected (x, y, yaw) in metres and radians)"
+            )
+        yaw = chunk[..., 2]
+        bad = (yaw < -np.pi) | (yaw >= np.pi)
+        if bad.any():
+            n, t = np.argwhere(bad)[0]
+            raise DataError(
+                f"{where}: yaw {yaw[n, t]:.6g} outside [-pi, pi) at sequence {first_index + n}, "
+                f"frame {t} (wrap it, e.g. ogm_lightning.data.geometry.wrap_angle)"
+            )
+    elif name == "flow":
+        limit = _MAX_FLOW_GRIDS * max(grid_shape)
+        bad = ~np.isfinite(chunk) | (np.abs(chunk.astype(np.float32)) > limit)
+        if bad.any():
+            n, t, c, y, x = np.argwhere(bad)[0]
+            raise DataError(
+                f"{where}: flow_{'xy'[c]} {float(chunk[n, t, c, y, x]):.6g} at sequence "
+                f"{first_index + n}, frame {t}, cell ({y}, {x}) is not finite or beyond "
+                f"{limit:g} cells (one grid side) per frame"
+            )
 
 
 def _check_values(manifest: Manifest, split: str, arr: np.ndarray) -> None:

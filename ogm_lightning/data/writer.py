@@ -35,7 +35,16 @@ from ogm_lightning.channels import (
     SEMANTIC_CLASSES,
     STORAGE_SCALE,
 )
-from ogm_lightning.data.format import MANIFEST, SPLITS, Manifest, SplitInfo, check_ego
+from ogm_lightning.data.format import (
+    MANIFEST,
+    OPTIONAL_ARRAYS,
+    SPLITS,
+    Manifest,
+    SplitInfo,
+    array_file,
+    check_arrays,
+    check_ego,
+)
 from ogm_lightning.errors import DataError
 
 __all__ = ["DatasetWriter", "count_classes", "empty_counts", "remove_stale_temporaries"]
@@ -89,6 +98,7 @@ class DatasetWriter:
                            generator={"name": "toy", "params": {...}}, seed=0) as w:
             w.create_split("train", num_sequences=300, sequence_length=10)
             w.write("train", 0, seq)      # seq: uint8 (T, C, H, W)
+        # with arrays=("poses",): w.write("train", 0, seq, poses=poses)   # (T, 3)
         # on normal exit the directory appears at ``out``; on an exception nothing is left behind
 
     Args:
@@ -103,6 +113,9 @@ class DatasetWriter:
         ego_footprint: ego vehicle ``(length, width)`` metres the data were made with (written to the
             manifest's ``ego`` field), ``None`` for data without an ego vehicle.
         overwrite: replace an existing directory at ``out_dir`` when complete.
+        arrays: the optional per-frame arrays every sequence comes with (names of
+            :data:`~ogm_lightning.data.format.OPTIONAL_ARRAYS`; the manifest's ``arrays``).
+            :meth:`write` then takes each of them; ``()`` (default): none.
     """
 
     def __init__(
@@ -119,6 +132,7 @@ class DatasetWriter:
         overwrite: bool = False,
         extra: Mapping[str, Any] | None = None,
         ego_footprint: tuple[float, float] | None = DEFAULT_EGO_FOOTPRINT_M,
+        arrays: Sequence[str] = (),
     ) -> None:
         self.out_dir = Path(out_dir)
         if self.out_dir.exists() and not overwrite:
@@ -134,6 +148,8 @@ class DatasetWriter:
         self.semantic_available = semantic_available
         self.extra = dict(extra or {})
         self.ego = check_ego(ego_footprint)
+        self.arrays = check_arrays(arrays, "DatasetWriter(arrays=...)")
+        self._optional: dict[tuple[str, str], _SplitFile] = {}
         self._tmp: Path | None = None
         self._arrays: dict[str, _SplitFile] = {}
         self._splits: dict[str, SplitInfo] = {}
@@ -163,11 +179,21 @@ class DatasetWriter:
         fname = f"{split}.npy"
         self._arrays[split] = _SplitFile(self._tmp / fname, shape)
         self._splits[split] = SplitInfo(num_sequences, sequence_length, fname)
+        h, w = self.grid_shape
+        per_frame = {"poses": (3,), "flow": (2, h, w), "instances": (h, w)}
+        for name in self.arrays:
+            self._optional[split, name] = _SplitFile(
+                self._tmp / array_file(split, name),
+                (num_sequences, sequence_length, *per_frame[name]),
+                OPTIONAL_ARRAYS[name],
+            )
         self._written[split] = np.zeros(num_sequences, dtype=bool)
         self._counts[split] = empty_counts(self.channels)
 
-    def write(self, split: str, index: int, seq: np.ndarray) -> None:
-        """Store one sequence ``(T, C, H, W)`` uint8 (values ≤ STORAGE_SCALE) at ``index`` of ``split``."""
+    def write(self, split: str, index: int, seq: np.ndarray, **arrays: np.ndarray) -> None:
+        """Store one sequence ``(T, C, H, W)`` uint8 (values ≤ STORAGE_SCALE) at ``index`` of
+        ``split``, with each declared optional array of it (``poses=(T, 3)``,
+        ``flow=(T, 2, H, W)``, ``instances=(T, H, W)``; cast to the stored dtype)."""
         arr = self._arrays[split]
         if seq.shape != arr.shape[1:] or seq.dtype != np.uint8:
             raise DataError(
@@ -175,6 +201,20 @@ class DatasetWriter:
             )
         if self._written[split][index]:
             raise DataError(f"split {split!r} index {index} written twice")
+        if set(arrays) != set(self.arrays):
+            raise DataError(
+                f"split {split!r} index {index}: the data set declares the optional arrays "
+                f"{list(self.arrays)}, got {sorted(arrays)}"
+            )
+        for name, values in arrays.items():
+            opt = self._optional[split, name]
+            values = np.asarray(values)
+            if values.shape != opt.shape[1:]:
+                raise DataError(
+                    f"split {split!r} index {index}: optional array {name!r} should have shape "
+                    f"{opt.shape[1:]}, got {values.shape}"
+                )
+            opt.write(index, values.astype(opt.dtype, copy=False))
         arr.write(index, seq)
         self._written[split][index] = True
         count_classes(seq, self.channels, self._counts[split])
@@ -188,9 +228,10 @@ class DatasetWriter:
                 if not done.all():
                     missing = np.flatnonzero(~done)[:5].tolist()
                     raise DataError(f"split {split!r}: sequences {missing}… were never written")
-            for arr in self._arrays.values():
+            for arr in (*self._arrays.values(), *self._optional.values()):
                 arr.close(sync=True)
             self._arrays.clear()
+            self._optional.clear()
             manifest = Manifest(
                 root=self.out_dir,
                 channels=self.channels,
@@ -204,6 +245,7 @@ class DatasetWriter:
                 semantic_available=self.semantic_available,
                 extra=self.extra,
                 ego=self.ego,
+                arrays=self.arrays,
             )
             (self._tmp / _OWNER).unlink()
             (self._tmp / MANIFEST).write_text(json.dumps(manifest.to_json(), indent=2))
@@ -212,23 +254,26 @@ class DatasetWriter:
             os.replace(self._tmp, self.out_dir)
             self._tmp = None
         finally:
-            for arr in self._arrays.values():
+            for arr in (*self._arrays.values(), *self._optional.values()):
                 arr.close(sync=False)
             self._arrays.clear()
+            self._optional.clear()
             if self._tmp is not None and self._tmp.exists():
                 shutil.rmtree(self._tmp, ignore_errors=True)
 
 
 class _SplitFile:
-    """A ``.npy`` file of shape ``shape`` uint8 written one sequence at a time with ``pwrite``
-    (not a memory map, whose dirty pages would stay resident: memory stays one sequence)."""
+    """A ``.npy`` file of shape ``shape`` and ``dtype`` written one sequence at a time with
+    ``pwrite`` (not a memory map, whose dirty pages would stay resident: memory stays one
+    sequence)."""
 
-    def __init__(self, path: Path, shape: tuple[int, ...]) -> None:
-        header = np.lib.format.open_memmap(path, mode="w+", dtype=np.uint8, shape=shape)
+    def __init__(self, path: Path, shape: tuple[int, ...], dtype: str = "uint8") -> None:
+        self.dtype = np.dtype(dtype)
+        header = np.lib.format.open_memmap(path, mode="w+", dtype=self.dtype, shape=shape)
         self.offset, self.shape = int(header.offset), shape
         del header  # the file now has its header and full (sparse) size
         self._fd: int | None = os.open(path, os.O_RDWR)
-        self._seq = int(np.prod(shape[1:]))
+        self._seq = int(np.prod(shape[1:])) * self.dtype.itemsize
 
     def write(self, index: int, seq: np.ndarray) -> None:
         data = np.ascontiguousarray(seq).tobytes()

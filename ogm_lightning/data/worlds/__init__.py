@@ -2,10 +2,12 @@
 
 Every world is a function with the signature of :class:`WorldFn`::
 
-    fn(rng, num_frames, *, frame_interval=1.0, grid_size=128, cell_size=1/3, **params)
-        -> uint8 array (num_frames, 7, grid_size, grid_size)
+    fn(rng, num_frames, *, frame_interval=1.0, grid_size=128, cell_size=1/3, flow=False,
+       **params) -> WorldRecording
 
-in the channel order of :data:`ogm_lightning.channels.CHANNELS`, values ``round(v * 254)``;
+whose ``grids`` are uint8 ``(num_frames, 7, grid_size, grid_size)`` in the channel order of
+:data:`ogm_lightning.channels.CHANNELS`, values ``round(v * 254)``, with the per-frame poses and,
+with ``flow``, the true flow and instance grids (:class:`~ogm_lightning.data.worlds.recording.WorldRecording`);
 ``params`` are the fields of the world's parameter dataclass, whose method ``ego_footprint()``
 returns the ego vehicle's ``(length, width)`` in metres, or ``None`` for a world without one (it
 goes into the manifest's ``ego`` field). A new world adds its function to :data:`WORLDS` and its
@@ -19,11 +21,12 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from ogm_lightning.data.worlds.evidential import EvidentialWorldParams, generate_evidential_sequence
-from ogm_lightning.data.worlds.toy import ToyWorldParams, generate_toy_sequence
+from ogm_lightning.data.worlds.evidential import EvidentialWorldParams, evidential_recording
+from ogm_lightning.data.worlds.recording import WorldRecording
+from ogm_lightning.data.worlds.toy import ToyWorldParams, toy_recording
 from ogm_lightning.errors import unknown_name
 
-__all__ = ["WorldFn", "WORLDS", "WORLD_PARAMS", "build_world", "world_params"]
+__all__ = ["WorldFn", "WorldRecording", "WORLDS", "WORLD_PARAMS", "build_world", "world_params"]
 
 
 class WorldFn(Protocol):
@@ -37,13 +40,14 @@ class WorldFn(Protocol):
         frame_interval: float = 1.0,
         grid_size: int = 128,
         cell_size: float = 1 / 3,
+        flow: bool = False,
         **params: Any,
-    ) -> np.ndarray: ...
+    ) -> WorldRecording: ...
 
 
 WORLDS: dict[str, WorldFn] = {
-    "toy": generate_toy_sequence,
-    "evidential": generate_evidential_sequence,
+    "toy": toy_recording,
+    "evidential": evidential_recording,
 }
 """World name -> generator."""
 

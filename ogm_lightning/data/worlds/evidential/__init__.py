@@ -33,7 +33,8 @@ Layout
 cars, buildings, poles), ``people.py`` (pedestrians, crossing pedestrians, cyclists),
 ``traffic.py`` (followers, overtaker, turning vehicles, platoons), ``collisions.py``,
 ``scene.py`` (:func:`sample_scene`: the samplers in order, then the collision rule) and
-``world.py`` (:func:`generate_evidential_sequence`: LiDAR + fusion).
+``world.py`` (:func:`evidential_recording`: LiDAR + fusion, poses, flow) and ``flow.py`` (the
+true flow and instance grids).
 """
 
 from __future__ import annotations
@@ -41,12 +42,18 @@ from __future__ import annotations
 from ogm_lightning.data.worlds.evidential.collisions import _collides
 from ogm_lightning.data.worlds.evidential.params import EvidentialWorldParams
 from ogm_lightning.data.worlds.evidential.scene import EvidentialScene, sample_scene
-from ogm_lightning.data.worlds.evidential.world import generate_evidential_sequence
+from ogm_lightning.data.worlds.evidential.world import (
+    evidential_recording,
+    generate_evidential_sequence,
+    scene_flow,
+)
 
 __all__ = [
     "EvidentialWorldParams",
     "EvidentialScene",
     "sample_scene",
     "generate_evidential_sequence",
+    "evidential_recording",
+    "scene_flow",
     "_collides",
 ]

@@ -28,13 +28,18 @@ Choices where the study is silent:
   walking speed is physical (m/s, converted with ``cell_size`` and ``frame_interval``).
 
 Layout: ``params.py`` (:class:`ToyWorldParams`), ``scene.py`` (sampling a scene and the walker's
-positions), ``render.py`` (drawing the channels, :func:`generate_toy_sequence`).
+positions), ``render.py`` (drawing the channels, the true flow, :func:`toy_recording`).
 """
 
 from __future__ import annotations
 
 from ogm_lightning.data.worlds.toy.params import ToyWorldParams
-from ogm_lightning.data.worlds.toy.render import generate_toy_sequence, render_toy_scene
+from ogm_lightning.data.worlds.toy.render import (
+    generate_toy_sequence,
+    render_toy_scene,
+    toy_flow,
+    toy_recording,
+)
 from ogm_lightning.data.worlds.toy.scene import ToyScene, sample_toy_scene, walker_positions
 
 __all__ = [
@@ -44,4 +49,6 @@ __all__ = [
     "render_toy_scene",
     "walker_positions",
     "generate_toy_sequence",
+    "toy_recording",
+    "toy_flow",
 ]

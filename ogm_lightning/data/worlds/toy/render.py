@@ -8,6 +8,7 @@ import numpy as np
 
 from ogm_lightning.channels import CHANNEL_INDEX, CHANNELS, STORAGE_DTYPE, STORAGE_SCALE
 from ogm_lightning.data.worlds.raster import disc_mask, rect_mask, rect_masks
+from ogm_lightning.data.worlds.recording import WorldRecording
 from ogm_lightning.data.worlds.toy.params import ToyWorldParams
 from ogm_lightning.data.worlds.toy.scene import ToyScene, sample_toy_scene, walker_positions
 from ogm_lightning.errors import ConfigError
@@ -65,7 +66,68 @@ def generate_toy_sequence(
     cell_size: float = 1 / 3,
     **params: object,
 ) -> np.ndarray:
-    """One sequence of the parked-car world.
+    """The grids of :func:`toy_recording` (same arguments, same bytes): ``(T, 7, N, N)`` uint8,
+    see :func:`render_toy_scene`."""
+    return toy_recording(
+        rng,
+        num_frames,
+        frame_interval=frame_interval,
+        grid_size=grid_size,
+        cell_size=cell_size,
+        **params,
+    ).grids
+
+
+def toy_flow(scene: ToyScene, positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """True backward flow and instances of the toy world with the walker at ``positions``
+    (``(T, 2)``, horizontal frame, as for :func:`render_toy_scene`).
+
+    Objects are the parked vehicles (ids ``1..V``), the static pedestrians (``V + 1..V + P``)
+    and the walker (``V + P + 1``), painted with the renderer's priority (vehicle over
+    pedestrian). The grid does not move, so only the walker's cells have a flow: its
+    displacement since the previous frame (zero in frame 0).
+
+    Returns:
+        ``flow (T, 2, N, N)`` float32 ``(flow_x, flow_y)`` in cells (the format's convention);
+        ``instances (T, N, N)`` uint16.
+    """
+    n = scene.grid_size
+    shape = (n, n)
+    t = len(positions)
+    veh, ped = scene.vehicles, scene.static_pedestrians
+    pos = np.asarray(positions, dtype=np.float64).reshape(-1, 2)
+    if scene.vertical:
+        veh, ped, pos = veh[:, [1, 0, 3, 2]], ped[:, [1, 0, 3, 2]], pos[:, ::-1]
+    static_ids = np.zeros(shape, np.uint16)
+    for i, m in enumerate(rect_masks(shape, ped)):
+        static_ids[m] = len(veh) + i + 1
+    vehicle_ids = np.zeros(shape, np.uint16)
+    for i, m in enumerate(rect_masks(shape, veh)):
+        vehicle_ids[m] = i + 1
+    s = scene.walker_size
+    walker = rect_masks(shape, np.concatenate([pos - s / 2, np.full((t, 2), float(s))], axis=1))
+    instances = np.broadcast_to(static_ids, (t, n, n)).copy()
+    instances[walker] = len(veh) + len(ped) + 1
+    instances = np.where(vehicle_ids > 0, vehicle_ids, instances)
+    step = np.diff(pos, axis=0, prepend=pos[:1])  # (T, 2) (d_row, d_col)
+    on = walker & (vehicle_ids == 0)
+    flow = np.zeros((t, 2, n, n), np.float32)
+    flow[:, 0] = np.where(on, step[:, 1, None, None], 0.0)
+    flow[:, 1] = np.where(on, step[:, 0, None, None], 0.0)
+    return flow, instances.astype(np.uint16)
+
+
+def toy_recording(
+    rng: np.random.Generator,
+    num_frames: int,
+    *,
+    frame_interval: float = 1.0,
+    grid_size: int = 128,
+    cell_size: float = 1 / 3,
+    flow: bool = False,
+    **params: object,
+) -> WorldRecording:
+    """One recording of the parked-car world.
 
     Args:
         rng: the only source of randomness (same generator state -> same bytes).
@@ -73,10 +135,14 @@ def generate_toy_sequence(
         frame_interval: seconds between frames.
         grid_size: grid side ``N`` in cells.
         cell_size: metres per cell (converts the walking speed to cells per frame).
+        flow: also return the true flow and instance grids (:func:`toy_flow`); the grids do
+            not depend on it.
         **params: overrides of :class:`ToyWorldParams` fields.
 
     Returns:
-        ``(T, 7, N, N)`` uint8, see :func:`render_toy_scene`.
+        A :class:`~ogm_lightning.data.worlds.recording.WorldRecording`: ``grids (T, 7, N, N)``
+        uint8 (:func:`render_toy_scene`); ``poses (T, 3)`` all zero (the grid is the world's
+        fixed frame, there is no ego); with ``flow``, ``flow`` and ``instances``.
 
     Raises:
         ConfigError: unknown or invalid parameter, non-positive sizes, or a grid too small.
@@ -97,4 +163,8 @@ def generate_toy_sequence(
     pos = walker_positions(
         scene, int(num_frames), frame_interval=frame_interval, cell_size=cell_size
     )
-    return render_toy_scene(scene, pos)
+    grids = render_toy_scene(scene, pos)
+    poses = np.zeros((int(num_frames), 3))
+    if not flow:
+        return WorldRecording(grids, poses)
+    return WorldRecording(grids, poses, *toy_flow(scene, pos))
