@@ -293,7 +293,7 @@ def bench_data(q: bool, consumption: float) -> list[dict[str, object]]:
             for _ in loader:  # warm-up: starts the workers, fills the page cache
                 pass
             t0 = time.perf_counter()
-            count = sum(x.shape[0] for x, _ in loader)
+            count = sum(x.shape[0] for x, *_ in loader)
             rate = count / (time.perf_counter() - t0)
             rows.append(
                 {

@@ -189,9 +189,8 @@ class HorizonCurves(Callback):
             sem = None
             if ds_eval is not None:
                 items = [ds_eval[i] for i in chunk]
-                extra = (
-                    torch.stack([it[2] for it in items]).to(y.device) if len(items[0]) > 2 else None
-                )
+                with_eval = len(items[0]) > 2 and items[0][2] is not None
+                extra = torch.stack([it[2] for it in items]).to(y.device) if with_eval else None
                 full = pl_module.eval_semantics(y, extra)
                 sem = None if full is None else full[:, ctx:]
             model.update(p[:, ctx - 1 :], fut_t, sem)

@@ -250,7 +250,8 @@ class PredictionGrid(Callback):
         if kernel.semantic:
             ds = self._dm.dataset(self.split, self._frames, with_eval=True)
             items = [ds[i] for i in self.indices]
-            extra = torch.stack([it[2] for it in items]) if len(items[0]) > 2 else None
+            with_eval = len(items[0]) > 2 and items[0][2] is not None
+            extra = torch.stack([it[2] for it in items]) if with_eval else None
             sem = pl_module.eval_semantics(torch.from_numpy(y), extra)[:, ctx:]
         out = []
         for k in range(len(self.indices)):

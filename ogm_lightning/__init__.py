@@ -49,6 +49,7 @@ _EXPORTS: dict[str, str] = {
     "build_metric_collection": "ogm_lightning.metrics",
     # data
     "OGMDataModule": "ogm_lightning.data",
+    "SequenceBatch": "ogm_lightning.data",
     "SyntheticConfig": "ogm_lightning.data",
     "generate_dataset": "ogm_lightning.data",
     "validate_dataset": "ogm_lightning.data",

@@ -183,14 +183,16 @@ def test_datamodule_batches(tiny_dataset: Path) -> None:
         root=str(tiny_dataset), batch_size=4, target_channels=["occupancy", "vehicle"]
     )
     dm.setup("fit")
-    x, y = next(iter(dm.train_dataloader()))
+    batch = next(iter(dm.train_dataloader()))
+    x, y = batch.inputs, batch.target
+    assert batch.eval is None
     assert x.shape == (4, 10, 1, 128, 128) and y.shape == (4, 10, 2, 128, 128)
     assert x.dtype == torch.float32 and 0 <= x.min() and x.max() <= 1
     torch.testing.assert_close(x[:, :, 0], y[:, :, 0])
     dm.setup("test")
     # test batches also carry the evaluation-only channels: by default the three dynamic classes
     # of a data set with semantics, whatever the heads predict
-    x, y, extra = next(iter(dm.test_dataloader()))
+    x, y, extra = next(iter(dm.test_dataloader()))[:3]
     assert x.shape[1] == 20
     assert dm.eval_channels_in_use == ["vehicle", "pedestrian", "cyclist"]
     assert extra.shape == (4, 20, 3, 128, 128)

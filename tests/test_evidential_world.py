@@ -103,3 +103,98 @@ def test_moving_ego_and_parameters() -> None:
         EvidentialWorldParams(lane_width=(4.0, 3.0))
     with pytest.raises(ConfigError):
         generate_evidential_sequence(np.random.default_rng(0), 0)
+
+
+# ---------------------------------------------------------------- poses, flow and instances
+def _box_mask(pose_in_ego: np.ndarray, length: float, width: float) -> np.ndarray:
+    """Cells of a 64 x 64, 1/3 m grid whose centre lies in a box given in the ego frame."""
+    from ogm_lightning.data.geometry import rectangle_mask
+
+    return rectangle_mask(length, width, grid_size=64, cell_size=1 / 3, pose=pose_in_ego)
+
+
+@pytest.mark.parametrize(
+    ("ego_prev", "ego", "box_prev", "box", "expected"),
+    [
+        # a box moving 1 m per frame along x, the ego standing: 3 cells of flow at 1/3 m
+        ((0, 0, 0), (0, 0, 0), (4, 2, 0), (5, 2, 0), (3.0, 0.0)),
+        # the box moving 1 m towards -y (the ego's right): 3 cells towards larger rows
+        ((0, 0, 0), (0, 0, 0), (4, 2, 0), (4, 1, 0), (0.0, 3.0)),
+        # ego and box both driving 1 m along x: the box stays put in the ego-centred grid
+        ((0, 0, 0), (1, 0, 0), (4, 2, 0), (5, 2, 0), (0.0, 0.0)),
+    ],
+)
+def test_objects_flow_known_motion(ego_prev, ego, box_prev, box, expected) -> None:
+    from ogm_lightning.data.worlds.evidential.flow import objects_flow
+
+    ego_prev, ego, box_prev, box = (np.array(v, float) for v in (ego_prev, ego, box_prev, box))
+    flow, inst = objects_flow(
+        ego_prev, ego, [(box_prev, box, 3.0, 2.0, False)], grid_size=64, cell_size=1 / 3
+    )
+    on = _box_mask(box - [*ego[:2], 0], 3.0, 2.0)
+    np.testing.assert_array_equal(inst, on.astype(np.uint16))
+    np.testing.assert_allclose(flow[0][on], expected[0], atol=1e-6)
+    np.testing.assert_allclose(flow[1][on], expected[1], atol=1e-6)
+    # off the box: the static world, moved by the ego alone (-3 columns per metre driven)
+    ego_dx = (ego - ego_prev)[0]
+    np.testing.assert_allclose(flow[0][~on], -3.0 * ego_dx, atol=1e-6)
+    np.testing.assert_allclose(flow[1][~on], 0.0, atol=1e-6)
+
+
+def test_objects_flow_rotation_against_the_footprints() -> None:
+    """A turning, rotating ego and a turning disc and box: every object cell of frame t, moved
+    back by its flow, lands in that object's footprint at t - 1 (drawn independently in t - 1's
+    grid), and off objects the flow is :func:`ego_flow` of the poses."""
+    from ogm_lightning.data.format import ego_flow
+    from ogm_lightning.data.geometry import relative_pose, to_local
+    from ogm_lightning.data.worlds.evidential.flow import objects_flow
+
+    ego_prev, ego = np.array([0.0, 0.0, 0.3]), np.array([0.8, 0.4, 0.45])
+    box_prev, box = np.array([4.0, 3.0, 1.0]), np.array([4.5, 3.6, 1.3])
+    disc_prev, disc = np.array([-3.0, -2.0, 0.0]), np.array([-2.2, -2.5, 0.0])
+    objects = [(box_prev, box, 3.0, 1.5, False), (disc_prev, disc, 1.2, 1.2, True)]
+    flow, inst = objects_flow(ego_prev, ego, objects, grid_size=64, cell_size=1 / 3)
+    rows, cols = np.nonzero(inst)
+    back_r = rows + 0.5 - flow[1, rows, cols]
+    back_c = cols + 0.5 - flow[0, rows, cols]
+    # the object's points at t - 1 in t - 1's ego frame: x = (col - 32) / 3, y = (32 - row) / 3
+    pts = np.stack([(back_c - 32) / 3, (32 - back_r) / 3], axis=-1)
+    for k, (prev, _now, length, width, disc_) in enumerate(objects):
+        sel = inst[rows, cols] == k + 1
+        assert sel.sum() > 5
+        local_pose = relative_pose(ego_prev, prev)
+        q = to_local(pts[sel], local_pose)
+        if disc_:
+            assert (np.hypot(q[:, 0], q[:, 1]) <= length / 2 + 1e-6).all()
+        else:
+            assert (np.abs(q[:, 0]) <= length / 2 + 1e-6).all()
+            assert (np.abs(q[:, 1]) <= width / 2 + 1e-6).all()
+    static = inst == 0
+    np.testing.assert_allclose(
+        flow[:, static], ego_flow(ego_prev, ego, (64, 64), 1 / 3)[:, static], atol=1e-4
+    )
+
+
+def test_recording_poses_flow_and_instances() -> None:
+    from ogm_lightning.data.format import ego_flow
+    from ogm_lightning.data.worlds import WORLDS
+
+    rec = WORLDS["evidential"](np.random.default_rng(2), 8, flow=True)
+    np.testing.assert_array_equal(
+        rec.grids, generate_evidential_sequence(np.random.default_rng(2), 8)
+    )
+    p = EvidentialWorldParams()
+    t = (np.arange(8 + p.warmup_frames) - p.warmup_frames) * 0.1
+    scene = sample_scene(np.random.default_rng(2), t, p)  # the first draws of the recording
+    np.testing.assert_allclose(rec.poses, scene.ego[p.warmup_frames :], atol=1e-12)
+    assert rec.poses.dtype == np.float64 and (np.abs(rec.poses[:, 2]) < np.pi).all()
+    assert rec.flow.shape == (8, 2, 128, 128) and rec.instances.shape == (8, 128, 128)
+    assert rec.instances.max() >= 1
+    for k in range(1, 8):
+        own = rec.flow[k] - ego_flow(rec.poses[k - 1], rec.poses[k], (128, 128), 1 / 3)
+        # the objects' own motion: none off objects
+        assert np.abs(own[:, rec.instances[k] == 0]).max() < 1e-3
+    # parked vehicles (the first ids) have no motion of their own
+    parked = (rec.instances[5] >= 1) & (rec.instances[5] <= len(scene.parked))
+    own = rec.flow[5] - ego_flow(rec.poses[4], rec.poses[5], (128, 128), 1 / 3)
+    assert np.abs(own[:, parked]).max(initial=0.0) < 1e-3

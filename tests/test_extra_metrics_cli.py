@@ -80,9 +80,9 @@ def test_extra_metrics_get_the_semantic_ground_truth_via_eval_channels(
     dm.setup("test")
     assert dm.eval_channels_in_use == ["vehicle", "pedestrian", "cyclist"]
     batch = next(iter(dm.test_dataloader()))
-    assert len(batch) == 3 and batch[2].shape[2] == 3  # (B, T, 3, H, W) eval-only channels
-    # training batches keep their (input, target) form
-    assert len(next(iter(dm.train_dataloader()))) == 2
+    assert batch.eval.shape[2] == 3  # (B, T, 3, H, W) eval-only channels
+    # training batches carry no evaluation-only channels
+    assert next(iter(dm.train_dataloader())).eval is None
     task = OGMTask(
         backbone=BackboneConfig(name="persistence"),
         heads=[HeadConfig()],  # occupancy only: the semantics reach the metrics, not the heads

@@ -71,7 +71,7 @@ def test_predict_writes_every_sequence_of_a_user_data_set(fitted, tmp_path, caps
     data = dm.dataset("test_long", 20)
     with torch.no_grad():
         for i in range(len(data)):
-            x, y = data[i]
+            x, y = data[i][:2]
             ref = task.predict_step((x[None], y[None]), 0)
             seq = p.sequence(i)
             # storage rounding, plus a few ulps: the reference is recomputed in a batch of one

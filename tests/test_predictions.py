@@ -292,7 +292,7 @@ class _Indexed(torch.utils.data.Dataset):
         return len(self.base)
 
     def __getitem__(self, i):
-        x, y = self.base[i]
+        x, y = self.base[i][:2]
         return x, y, i
 
 
@@ -347,7 +347,7 @@ def test_trainer_predict_writes_every_sequence_once(tmp_path, tiny_dm):
     task.eval()
     with torch.no_grad():
         for i in range(n):
-            x, y = ds[i]
+            x, y = ds[i][:2]
             ref = task.predict_step((x[None], y[None]), 0)
             seq = p.sequence(i)
             # storage rounding, plus a few ulps: the reference is recomputed in a batch of one
@@ -444,7 +444,7 @@ def test_ddp_two_ranks_write_each_sequence_once(tiny_dataset, tmp_path, n, rows)
     ds = dm.dataset("train", 5)
     with torch.no_grad():
         for i in range(n):
-            x, y = ds[i]
+            x, y = ds[i][:2]
             ref = task.predict_step((x[None], y[None]), 0)
             # storage rounding, plus a few ulps: the reference is recomputed in a batch of one
             err = np.abs(p.sequence(i)["preds"] - ref["preds"][0].numpy()).max()

@@ -32,7 +32,15 @@ FUNCTIONS = {
     "build_output_mode": ("mode", "activations", "head_channels", "input_channels"),
     "warp_frames": ("frames", "flow"),
 }
-OTHERS = ("LOSSES", "MODELS", "ScheduledSampling", "OGMTask", "OGMDataModule", "OGMError")
+OTHERS = (
+    "LOSSES",
+    "MODELS",
+    "ScheduledSampling",
+    "OGMTask",
+    "OGMDataModule",
+    "SequenceBatch",
+    "OGMError",
+)
 
 
 def test_public_names_are_the_documented_kinds() -> None:

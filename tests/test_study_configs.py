@@ -201,7 +201,7 @@ def test_train_samples_draws_with_replacement(tiny_dataset: Path) -> None:
     loader = dm.train_dataloader()
     assert len(loader) == 5  # 20 windows from a split of 6
     assert loader.sampler.replacement and loader.sampler.num_samples == 20
-    assert sum(x.shape[0] for x, _ in loader) == 20
+    assert sum(x.shape[0] for x, *_ in loader) == 20
     plain = OGMDataModule(root=str(tiny_dataset), batch_size=4)
     plain.setup("fit")
     assert len(plain.train_dataloader()) == 2
@@ -215,7 +215,7 @@ def _persistence_mse(dm, split: str, frames: int, context: int, h: int) -> float
     data = dm.dataset(split, frames)
     per_seq = []
     for i in range(len(data)):
-        _, target = data[i]
+        target = data[i].target
         fut = target[context : context + h]
         per_seq.append(float(((target[context - 1] - fut) ** 2).mean()))
     return sum(per_seq) / len(per_seq)

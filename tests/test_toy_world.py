@@ -24,6 +24,7 @@ from ogm_lightning.data.worlds.toy import (
     generate_toy_sequence,
     render_toy_scene,
     sample_toy_scene,
+    toy_recording,
     walker_positions,
 )
 from ogm_lightning.errors import ConfigError
@@ -209,7 +210,7 @@ def test_bad_parameters_raise_config_errors() -> None:
 
 
 def test_registry() -> None:
-    assert WORLDS["toy"] is generate_toy_sequence and build_world("toy") is generate_toy_sequence
+    assert WORLDS["toy"] is toy_recording and build_world("toy") is toy_recording
     with pytest.raises(ConfigError, match="unknown world 'nope'.*toy"):
         build_world("nope")
     with pytest.raises(ConfigError, match="toy"):
@@ -256,3 +257,43 @@ def test_rotated_rects_discs_polygons() -> None:
     assert abs(int(tri.sum()) - 600) <= 25
     with pytest.raises(ValueError):
         polygon_mask(shape, [[[0.0, 0.0], [1.0, 1.0]]])
+
+
+@pytest.mark.parametrize("orientation", ["horizontal", "vertical"])
+def test_toy_recording_poses_flow_and_instances(orientation: str) -> None:
+    """A walker at 1 m/s, 1 s per frame, 1/3 m cells moves 3 cells per frame: its cells carry
+    its displacement since the previous frame, every other cell none (the grid never moves)."""
+    kw = dict(road_orientation=orientation, walking_speed=(1.0, 1.0), frame_interval=1.0)
+    rec = toy_recording(np.random.default_rng(6), 12, flow=True, **kw)
+    plain = toy_recording(np.random.default_rng(6), 12, **kw)
+    np.testing.assert_array_equal(rec.grids, plain.grids)  # flow draws nothing
+    np.testing.assert_array_equal(
+        rec.grids, generate_toy_sequence(np.random.default_rng(6), 12, **kw)
+    )
+    assert plain.flow is None and plain.instances is None
+    np.testing.assert_array_equal(rec.poses, np.zeros((12, 3)))
+    assert rec.flow.shape == (12, 2, 128, 128) and rec.flow.dtype == np.float32
+    assert rec.instances.shape == (12, 128, 128) and rec.instances.dtype == np.uint16
+    # the walker's centre, independently: the scene and route again from the same seed
+    scene = sample_toy_scene(
+        np.random.default_rng(6),
+        params=ToyWorldParams(**{k: v for k, v in kw.items() if k != "frame_interval"}),
+    )
+    pos = walker_positions(scene, 12, frame_interval=1.0, cell_size=1 / 3)
+    if scene.vertical:
+        pos = pos[:, ::-1]
+    walker_id = rec.instances.max()
+    moving = np.abs(rec.flow).sum(axis=1) > 0
+    assert not moving[0].any()  # no earlier frame: zero flow
+    steps = []
+    for t in range(1, 12):
+        on = rec.instances[t] == walker_id
+        assert on.any() and (moving[t] <= on).all()  # flow only on the walker
+        d_row, d_col = pos[t] - pos[t - 1]
+        np.testing.assert_allclose(rec.flow[t, 0][on], d_col, atol=1e-5)
+        np.testing.assert_allclose(rec.flow[t, 1][on], d_row, atol=1e-5)
+        steps.append(np.hypot(d_row, d_col))
+    assert max(steps) == pytest.approx(3.0, abs=1e-6) and max(steps) <= 3.0 + 1e-6
+    # the instances are the pedestrian and vehicle cells of the stored grids
+    objects = (rec.grids[:, V] > 0) | (rec.grids[:, P] > 0)
+    np.testing.assert_array_equal(rec.instances > 0, objects)

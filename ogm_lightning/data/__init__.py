@@ -8,12 +8,27 @@ from __future__ import annotations
 
 from typing import Any
 
-from ogm_lightning.data.format import SPLITS, Manifest, load_manifest, open_split
+from ogm_lightning.data.format import (
+    OPTIONAL_ARRAYS,
+    SPLITS,
+    Manifest,
+    ego_flow,
+    load_manifest,
+    observed_codes,
+    open_array,
+    open_split,
+)
 from ogm_lightning.data.generate import SyntheticConfig, generate_dataset
 from ogm_lightning.data.validate import validate_dataset
 from ogm_lightning.data.writer import DatasetWriter
 
-_LAZY = {"OGMDataModule", "OGMSequenceDataset", "default_cache_dir"}
+_LAZY = {
+    "OGMDataModule",
+    "OGMSequenceDataset",
+    "SequenceBatch",
+    "collate_sequences",
+    "default_cache_dir",
+}
 
 
 def __getattr__(name: str) -> Any:
@@ -25,15 +40,21 @@ def __getattr__(name: str) -> Any:
 
 
 __all__ = [
+    "OPTIONAL_ARRAYS",
     "SPLITS",
     "DatasetWriter",
     "Manifest",
     "OGMDataModule",
     "OGMSequenceDataset",
+    "SequenceBatch",
     "SyntheticConfig",
+    "collate_sequences",
     "default_cache_dir",
+    "ego_flow",
     "generate_dataset",
     "load_manifest",
+    "observed_codes",
+    "open_array",
     "open_split",
     "validate_dataset",
 ]

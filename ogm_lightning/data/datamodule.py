@@ -1,18 +1,21 @@
-"""LightningDataModule serving ``(input, target)`` OGM sequences from a data set directory."""
+"""LightningDataModule serving :class:`SequenceBatch` OGM sequences from a data set directory."""
 
 from __future__ import annotations
 
 import os
+from collections.abc import Sequence
 from pathlib import Path
+from typing import NamedTuple
 
 import lightning as L
 import numpy as np
 import torch
-from torch.utils.data import DataLoader, Dataset, RandomSampler
+from torch.utils.data import DataLoader, Dataset, RandomSampler, default_collate
 
 from ogm_lightning.channels import SEMANTIC_CLASSES, STORAGE_SCALE, channel_indices
-from ogm_lightning.data.format import Manifest, open_split
+from ogm_lightning.data.format import Manifest, observed_codes, open_array, open_split
 from ogm_lightning.data.generate import SyntheticConfig, generate_dataset
+from ogm_lightning.data.geometry import relative_pose
 from ogm_lightning.data.validate import validate_dataset
 from ogm_lightning.errors import ConfigError, DataError
 
@@ -31,18 +34,74 @@ EVAL_CHANNELS_AUTO: tuple[str, ...] = ("vehicle", "pedestrian", "cyclist")
 served in test batches when the data set has semantic labels."""
 
 
+BATCH_ARRAYS: tuple[str, ...] = ("poses", "flow", "observed")
+"""The optional fields of a :class:`SequenceBatch` that come from a data set's optional arrays."""
+
+_STORED = {"poses": "poses", "flow": "flow", "observed": "instances"}  # field -> stored array
+
+
+class SequenceBatch(NamedTuple):
+    """One item of :class:`OGMSequenceDataset`, or a batch of them (:func:`collate_sequences`
+    adds the leading batch dimension ``B`` to every field). Fields a data set or the options do
+    not provide are ``None``.
+
+    Attributes:
+        inputs: float32 ``(T, C_in, H, W)`` in [0, 1], the channels fed to the model.
+        target: float32 ``(T, C_t, H, W)`` in [0, 1], the channels the heads predict.
+        eval: float32 ``(T, K, H, W)``: ground truth for the metrics only (evaluation-only
+            channels), never fed to the model or a loss.
+        poses: float32 ``(T, 3)``, the pose ``(x, y, yaw)`` (metres, radians in ``[-pi, pi)``) of
+            every frame's grid expressed in the frame of the sequence's first frame (so
+            ``poses[0] = (0, 0, 0)``), for all ``T`` frames: the future ones too, which a model
+            reads only as a labelled option.
+        flow: float32 ``(T, 2, H, W)``, the true backward flow ``(flow_x, flow_y)`` in cells,
+            ego motion included (:mod:`ogm_lightning.data.format`).
+        observed: uint8 ``(T, H, W)``: ``0`` no object, ``1`` a cell of an object seen in the
+            last context frame (observed), ``2`` of one not seen there (occluded)
+            (:func:`~ogm_lightning.data.format.observed_codes`).
+    """
+
+    inputs: torch.Tensor
+    target: torch.Tensor
+    eval: torch.Tensor | None = None
+    poses: torch.Tensor | None = None
+    flow: torch.Tensor | None = None
+    observed: torch.Tensor | None = None
+
+
+def collate_sequences(items: Sequence[SequenceBatch]) -> SequenceBatch:
+    """Stack items into a :class:`SequenceBatch` with a leading batch dimension; a field that is
+    ``None`` in every item stays ``None``.
+
+    Raises:
+        DataError: a field is ``None`` in some items and not in others.
+    """
+    fields = []
+    for name, values in zip(SequenceBatch._fields, zip(*items)):
+        missing = [v is None for v in values]
+        if all(missing):
+            fields.append(None)
+        elif any(missing):
+            raise DataError(f"batch field {name!r} is missing in some items but not in others")
+        else:
+            fields.append(default_collate(list(values)))
+    return SequenceBatch(*fields)
+
+
 class OGMSequenceDataset(Dataset):
-    """Windows of one split, read lazily from the memory-mapped array.
+    """Windows of one split, read lazily from the memory-mapped arrays.
 
-    Each item is ``(input, target)``:
-        input: float32 ``(frames, len(input_channels), H, W)`` in [0, 1]
-        target: float32 ``(frames, len(target_channels), H, W)`` in [0, 1]
-    with ``frames`` the first ``frames`` frames of the stored sequence; with ``eval_idx`` (not
-    empty) it is ``(input, target, eval)``, ``eval`` float32 ``(frames, len(eval_idx), H, W)``:
-    ground truth for the metrics only, never fed to the model or a loss.
+    Each item is a :class:`SequenceBatch` of the first ``frames`` frames of the stored sequence:
+    ``inputs`` and ``target`` always, ``eval`` with ``eval_idx`` (not empty), and each field of
+    ``arrays`` (names of :data:`BATCH_ARRAYS`; ``observed`` is computed from the data set's
+    ``instances`` and occupancy relative to frame ``context - 1``).
 
-    The array is opened in each process on first access, so DataLoader workers share the page cache
-    rather than receiving a pickled copy of the data.
+    The arrays are opened in each process on first access, so DataLoader workers share the page
+    cache rather than receiving a pickled copy of the data.
+
+    Raises:
+        DataError: an entry of ``arrays`` the data set does not have, or ``observed`` without a
+            ``context`` in ``[1, frames]`` or without an occupancy channel.
     """
 
     def __init__(
@@ -53,40 +112,80 @@ class OGMSequenceDataset(Dataset):
         input_idx: list[int],
         target_idx: list[int],
         eval_idx: list[int] | None = None,
+        *,
+        arrays: Sequence[str] = (),
+        context: int | None = None,
     ):
         self.manifest, self.split, self.frames = manifest, split, frames
         self.input_idx, self.target_idx = input_idx, target_idx
         self.eval_idx = list(eval_idx or [])
+        self.arrays = tuple(arrays)
+        self.context = context
+        for name in self.arrays:
+            if name not in BATCH_ARRAYS or _STORED[name] not in manifest.arrays:
+                raise DataError(
+                    f"{manifest.path}: batch field {name!r} needs the optional array "
+                    f"{_STORED.get(name, name)!r}, "
+                    f"but the data set has {list(manifest.arrays)} (valid fields: {list(BATCH_ARRAYS)})"
+                )
+        if "observed" in self.arrays:
+            if context is None or not 1 <= context <= frames:
+                raise DataError(
+                    f"batch field 'observed' needs a context in [1, {frames}], got {context}"
+                )
+            if "occupancy" not in manifest.channels:
+                raise DataError(
+                    f"{manifest.path}: batch field 'observed' needs the occupancy channel"
+                )
         self._n = manifest.splits[split].num_sequences
         self._arr: np.ndarray | None = None
+        self._opt: dict[str, np.ndarray] = {}
 
     def __len__(self) -> int:
         return self._n
 
     def __getstate__(self) -> dict:
         state = self.__dict__.copy()
-        state["_arr"] = None  # never pickle the memmap into workers
+        state["_arr"], state["_opt"] = None, {}  # never pickle the memmaps into workers
         return state
 
-    def __getitem__(self, i: int) -> tuple[torch.Tensor, ...]:
+    def _optional(self, name: str) -> np.ndarray:
+        if name not in self._opt:
+            self._opt[name] = open_array(self.manifest, self.split, name)
+        return self._opt[name]
+
+    def __getitem__(self, i: int) -> SequenceBatch:
         if self._arr is None:
             self._arr = open_split(self.manifest, self.split)
-        seq = torch.from_numpy(
-            np.array(self._arr[i, : self.frames])
-        )  # copy: the memmap is read-only
-        seq = seq.float().div_(STORAGE_SCALE)
-        item = (seq[:, self.input_idx].contiguous(), seq[:, self.target_idx].contiguous())
+        stored = np.array(self._arr[i, : self.frames])  # copy: the memmap is read-only
+        seq = torch.from_numpy(stored).float().div_(STORAGE_SCALE)
+        fields: dict[str, torch.Tensor] = {}
         if self.eval_idx:
-            return (*item, seq[:, self.eval_idx].contiguous())
-        return item
+            fields["eval"] = seq[:, self.eval_idx].contiguous()
+        if "poses" in self.arrays:
+            poses = np.array(self._optional("poses")[i, : self.frames])
+            fields["poses"] = torch.from_numpy(relative_pose(poses[0], poses).astype(np.float32))
+        if "flow" in self.arrays:
+            flow = np.array(self._optional("flow")[i, : self.frames])
+            fields["flow"] = torch.from_numpy(flow.astype(np.float32))
+        if "observed" in self.arrays:
+            assert self.context is not None
+            instances = np.array(self._optional("instances")[i, : self.frames])
+            occ = stored[:, self.manifest.channels.index("occupancy")]
+            fields["observed"] = torch.from_numpy(observed_codes(instances, occ, self.context))
+        return SequenceBatch(
+            seq[:, self.input_idx].contiguous(), seq[:, self.target_idx].contiguous(), **fields
+        )
 
 
 class OGMDataModule(L.LightningDataModule):
-    """Serves ``(input, target)`` batches ``(B, T, C, H, W)`` float in [0, 1].
+    """Serves :class:`SequenceBatch` batches: ``inputs`` and ``target`` ``(B, T, C, H, W)`` float
+    in [0, 1], and the optional fields.
 
     ``T = context + horizon`` for train/val (and ``context + test_horizon`` for test/predict). Test
-    batches are ``(input, target, eval)`` when evaluation-only channels are in use
-    (:attr:`eval_channels_in_use`), ``eval (B, T, K, H, W)``. The input holds every frame (the model sees ground truth for the first ``context`` frames, and
+    batches carry ``eval (B, T, K, H, W)`` when evaluation-only channels are in use
+    (:attr:`eval_channels_in_use`); every batch carries the fields of :attr:`arrays_in_use`
+    (``poses``, ``flow``, ``observed``), the others are ``None``. The input holds every frame (the model sees ground truth for the first ``context`` frames, and
     scheduled sampling may use later ones during training); the target holds the chosen channels of
     every frame, the task decides which of them it scores.
 
@@ -122,6 +221,9 @@ class OGMDataModule(L.LightningDataModule):
             ``ceil(len(train) / batch_size)`` batches). An int draws that many train windows per
             epoch uniformly *with replacement* (a ``RandomSampler(replacement=True)``), so an
             epoch can be longer than the split: the study's 32 batches of 16 from 300 windows.
+        arrays: the optional batch fields to serve, names of :data:`BATCH_ARRAYS` (``poses``,
+            ``flow``, ``observed``), each needing the data set's optional array (``observed``:
+            its ``instances``). ``None`` (default): every one the data set has; ``[]``: none.
     """
 
     def __init__(
@@ -143,6 +245,7 @@ class OGMDataModule(L.LightningDataModule):
         generation_workers: int | None = None,
         eval_channels: list[str] | None = None,
         train_samples: int | None = None,
+        arrays: list[str] | None = None,
     ) -> None:
         super().__init__()
         self.root = root
@@ -158,6 +261,7 @@ class OGMDataModule(L.LightningDataModule):
         self.generation_workers = generation_workers
         self.eval_channels = None if eval_channels is None else list(eval_channels)
         self.train_samples = train_samples
+        self.arrays = None if arrays is None else list(arrays)
         self.manifest: Manifest | None = None
         self._check_options()
 
@@ -175,6 +279,12 @@ class OGMDataModule(L.LightningDataModule):
             channel_indices(self.eval_channels)
             if len(set(self.eval_channels)) != len(self.eval_channels):
                 raise ConfigError(f"data.eval_channels repeat a name: {self.eval_channels}")
+        if self.arrays is not None:
+            bad = [a for a in self.arrays if a not in BATCH_ARRAYS]
+            if bad or len(set(self.arrays)) != len(self.arrays):
+                raise ConfigError(
+                    f"data.arrays should be distinct names of {list(BATCH_ARRAYS)}, got {self.arrays}"
+                )
         if self.validate not in ("full", "header"):
             raise ConfigError(f"data.validate must be 'full' or 'header', got {self.validate!r}")
         if self.root is not None and not Path(self.root).expanduser().exists():
@@ -238,7 +348,25 @@ class OGMDataModule(L.LightningDataModule):
             return []
         return [c for c in EVAL_CHANNELS_AUTO if c in m.channels]
 
+    @property
+    def arrays_in_use(self) -> list[str]:
+        """The optional batch fields every batch carries (``data.arrays`` resolved against the
+        data set: every field whose array it has when the option is unset)."""
+        if self.arrays is not None:
+            return list(self.arrays)
+        m = self.manifest
+        if m is None:
+            return []
+        return [a for a in BATCH_ARRAYS if _STORED[a] in m.arrays]
+
     def _check_channels(self, manifest: Manifest) -> None:
+        lacking = [a for a in self.arrays or [] if _STORED[a] not in manifest.arrays]
+        if lacking:
+            raise DataError(
+                f"{manifest.path}: data.arrays {lacking} need the optional arrays "
+                f"{[_STORED[a] for a in lacking]}, but the data set has {list(manifest.arrays)} "
+                "(generate it with flow, or leave data.arrays unset)"
+            )
         for role, names in (
             ("input_channels", self.input_channels),
             ("target_channels", self.target_channels),
@@ -260,7 +388,8 @@ class OGMDataModule(L.LightningDataModule):
     # ------------------------------------------------------------------ loaders
     def dataset(self, split: str, frames: int, *, with_eval: bool = False) -> OGMSequenceDataset:
         """The windows of ``split``, each cut to its first ``frames`` frames; ``with_eval`` adds
-        the evaluation-only channels (:attr:`eval_channels_in_use`) as a third item."""
+        the evaluation-only channels (:attr:`eval_channels_in_use`) as the ``eval`` field; every
+        item carries the optional fields of :attr:`arrays_in_use`."""
         if self.manifest is None:
             self.setup(None)
         assert self.manifest is not None
@@ -272,6 +401,8 @@ class OGMDataModule(L.LightningDataModule):
             channel_indices(self.input_channels, available=available),
             channel_indices(self.target_channels, available=available),
             channel_indices(self.eval_channels_in_use, available=available) if with_eval else None,
+            arrays=self.arrays_in_use,
+            context=self.context,
         )
 
     def _loader(
@@ -290,6 +421,7 @@ class OGMDataModule(L.LightningDataModule):
             persistent_workers=self.num_workers > 0,
             pin_memory=torch.cuda.is_available(),
             drop_last=False,
+            collate_fn=collate_sequences,
         )
 
     def train_dataloader(self) -> DataLoader:

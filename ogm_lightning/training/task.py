@@ -225,7 +225,7 @@ class OGMTask(L.LightningModule):
             self.log(f"{stage}/loss_{name}", v, batch_size=bs, **kw)
 
     def training_step(self, batch: tuple[Tensor, Tensor], batch_idx: int) -> Tensor | None:
-        inputs, target = batch
+        inputs, target = batch[0], batch[1]
         b, t = inputs.shape[:2]
         mask = None
         if not self.observes_targets:
@@ -273,7 +273,7 @@ class OGMTask(L.LightningModule):
                 p.grad = None  # skip mode: Adam leaves parameters without a gradient unchanged
 
     def validation_step(self, batch: tuple[Tensor, Tensor], batch_idx: int) -> None:
-        inputs, target = batch
+        inputs, target = batch[0], batch[1]
         preds, logits = self(inputs, targets=target)
         self.guard.validation(preds, logits, self.global_step, batch_idx)
         ref = persistence_frames(target, self.context)
@@ -327,7 +327,7 @@ class OGMTask(L.LightningModule):
     # ------------------------------------------------------------------ predict
     def predict_step(self, batch: tuple[Tensor, Tensor], batch_idx: int) -> dict[str, Tensor]:
         """One batch for the prediction writer (:func:`.evaluation.prediction_batch`)."""
-        inputs, target = batch
+        inputs, target = batch[0], batch[1]
         preds, _ = self(inputs, targets=target)
         indices = None
         if self._trainer is not None:
