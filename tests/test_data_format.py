@@ -444,3 +444,207 @@ def test_open_npy_names_the_file_and_where_it_is_declared(tmp_path):
     junk.write_bytes(b"not an array at all")
     with pytest.raises(DataError, match="junk.npy: cannot be memory-mapped"):
         open_npy(junk, declared_in="M")
+
+
+# ---------------------------------------------------------------- optional arrays: poses, flow
+@pytest.fixture(scope="module")
+def toy_flow_dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A small toy data set with poses, flow and instances (a 1 m/s walker, 1 s frames)."""
+    out = tmp_path_factory.mktemp("flow") / "toy_flow"
+    cfg = SyntheticConfig(
+        world="toy", train=3, val=2, test=1, test_long=1, seed=5, flow=True,
+        world_params={"walking_speed": (1.0, 1.0)},
+    )  # fmt: skip
+    generate_dataset(cfg, out, workers=0, progress=False)
+    return out
+
+
+def test_generated_poses_and_manifest_arrays(tiny_dataset: Path, toy_flow_dataset: Path) -> None:
+    from ogm_lightning.data import open_array
+
+    m = validate_dataset(tiny_dataset)
+    assert m.format_version == 3 and m.arrays == ("poses",)
+    assert json.loads((tiny_dataset / "manifest.json").read_text())["arrays"] == ["poses"]
+    poses = open_array(m, "train", "poses")
+    assert poses.dtype == np.float64 and poses.shape == (6, 10, 3)
+    np.testing.assert_array_equal(poses, 0.0)  # the toy grid never moves
+    f = validate_dataset(toy_flow_dataset)
+    assert f.arrays == ("poses", "flow", "instances")
+    flow = open_array(f, "test_long", "flow")
+    assert flow.dtype == np.float16 and flow.shape == (1, 20, 2, 128, 128)
+    assert open_array(f, "train", "instances").shape == (3, 10, 128, 128)
+    with pytest.raises(DataError, match="no optional array 'flow'"):
+        open_array(m, "train", "flow")
+
+
+def test_windows_carry_the_recording_arrays(toy_flow_dataset: Path) -> None:
+    """The stored windows are cut from the world's recordings, each array with its frames."""
+    from ogm_lightning.data import open_array
+    from ogm_lightning.data.generate import _make_recording
+
+    m = load_manifest(toy_flow_dataset)
+    cfg = SyntheticConfig(**m.generator["config"])
+    seeds = np.random.SeedSequence(cfg.seed).spawn(m.generator["num_recordings"])
+    rec = _make_recording(("toy", cfg.world_params, seeds[0], 30, 1.0, 128, 1 / 3, True))
+    for w in range(3):  # the first train recording holds train windows 0..2
+        cut = slice(10 * w, 10 * w + 10)
+        np.testing.assert_array_equal(open_split(m, "train")[w], rec.grids[cut])
+        np.testing.assert_array_equal(open_array(m, "train", "instances")[w], rec.instances[cut])
+        np.testing.assert_allclose(open_array(m, "train", "flow")[w], rec.flow[cut], atol=2e-3)
+    # windows after the first of a recording have the motion since the previous frame
+    step = np.hypot(*open_array(m, "train", "flow")[1, 0].astype(np.float64)).max()
+    assert 1.0 < step <= 3.0 + 2e-3  # 1 m/s on 1/3 m cells: at most 3 cells a frame
+
+
+def _write_array(root: Path, split: str, name: str, values: np.ndarray) -> None:
+    np.save(root / f"{split}.{name}.npy", values)
+
+
+@pytest.mark.parametrize(
+    ("corrupt", "match"),
+    [
+        (lambda r: _edit_manifest(r, arrays=["poses", "speed"]), "distinct names of"),
+        (lambda r: _edit_manifest(r, arrays=["flow"]), "come together"),
+        (lambda r: _edit_manifest(r, arrays="poses"), "field 'arrays' should be list"),
+        (lambda r: (r / "val.poses.npy").unlink(), r"val\.poses\.npy: missing"),
+        (lambda r: _write_array(r, "val", "poses", np.zeros((4, 9, 3))), r"shape \(4, 9, 3\)"),
+        (lambda r: _write_array(r, "val", "poses", np.zeros((4, 10, 3), np.float32)), "float64"),
+        (
+            lambda r: _write_array(r, "val", "poses", np.full((4, 10, 3), np.nan)),
+            r"not finite at sequence 0, frame 0",
+        ),
+        (
+            lambda r: _write_array(r, "val", "poses", np.full((4, 10, 3), np.pi)),
+            r"yaw 3.14159 outside \[-pi, pi\) at sequence 0, frame 0",
+        ),
+    ],
+)
+def test_validator_optional_arrays(tiny_dataset: Path, tmp_path: Path, corrupt, match) -> None:
+    root = _copy(tiny_dataset, tmp_path)
+    corrupt(root)
+    with pytest.raises(DataError, match=match):
+        validate_dataset(root)
+
+
+def test_validator_flow_values(toy_flow_dataset: Path, tmp_path: Path) -> None:
+    root = _copy(toy_flow_dataset, tmp_path)
+    flow = np.load(root / "val.flow.npy")
+    flow[1, 3, 1, 7, 9] = np.inf
+    np.save(root / "val.flow.npy", flow)
+    with pytest.raises(DataError, match=r"flow_y inf at sequence 1, frame 3, cell \(7, 9\)"):
+        validate_dataset(root)
+    validate_dataset(root, deep=False)  # the header is fine
+    flow[1, 3, 1, 7, 9] = 500.0  # beyond one grid side per frame
+    np.save(root / "val.flow.npy", flow)
+    with pytest.raises(DataError, match="beyond 128 cells"):
+        validate_dataset(root)
+
+
+def test_writer_optional_arrays(tmp_path: Path) -> None:
+    seq = np.zeros((2, len(CHANNELS), 4, 4), np.uint8)
+    seq[:, 1] = STORAGE_SCALE  # free everywhere: one-hot
+    kw = dict(grid_shape=(4, 4), frame_interval=1.0, cell_size=1.0, generator={"name": "t"})
+    with pytest.raises(DataError, match="come together"):
+        DatasetWriter(tmp_path / "a", arrays=("flow",), **kw)
+    with pytest.raises(DataError, match=r"declares the optional arrays \['poses'\], got \[\]"):
+        with DatasetWriter(tmp_path / "b", arrays=("poses",), **kw) as w:
+            w.create_split("train", 1, 2)
+            w.write("train", 0, seq)
+    with pytest.raises(DataError, match=r"'poses' should have shape \(2, 3\)"):
+        with DatasetWriter(tmp_path / "c", arrays=("poses",), **kw) as w:
+            w.create_split("train", 1, 2)
+            w.write("train", 0, seq, poses=np.zeros((3, 3)))
+    assert not (tmp_path / "b").exists() and not (tmp_path / "c").exists()
+    poses = np.array([[1.0, 2.0, 0.5], [1.5, 2.0, -3.0]])
+    with DatasetWriter(tmp_path / "d", arrays=("poses",), ego_footprint=None, **kw) as w:
+        w.create_split("train", 1, 2)
+        w.create_split("val", 1, 2)
+        w.write("train", 0, seq, poses=poses)
+        w.write("val", 0, seq, poses=poses)
+    m = validate_dataset(tmp_path / "d")
+    np.testing.assert_array_equal(np.load(tmp_path / "d" / "train.poses.npy")[0], poses)
+    with DatasetWriter(tmp_path / "e", ego_footprint=None, **kw) as w:
+        w.create_split("train", 1, 2)
+        w.write("train", 0, seq)
+    assert load_manifest(tmp_path / "e").arrays == () and m.arrays == ("poses",)
+
+
+def test_ego_flow_is_the_static_world_motion() -> None:
+    """Driving 1 m forward moves the static world 3 cells back (1/3 m cells); turning left by
+    90 degrees about the grid centre rotates it, checked against the rotated cell centres."""
+    from ogm_lightning.data import ego_flow
+
+    f = ego_flow(np.array([0.0, 0.0, 0.0]), np.array([1.0, 0.0, 0.0]), (6, 8), 1 / 3)
+    np.testing.assert_allclose(f[0], -3.0, atol=1e-9)
+    np.testing.assert_allclose(f[1], 0.0, atol=1e-9)
+    f = ego_flow(np.array([5.0, 5.0, 0.0]), np.array([5.0, 5.0, np.pi / 2]), (4, 4), 1.0)
+    # cell (row 0, col 3) has its centre at ego (x, y) = (1.5, 1.5); at t - 1 (yaw 0) that point
+    # was at (-1.5, 1.5): column 0.5, row 0.5
+    assert f[:, 0, 3].tolist() == pytest.approx([3.5 - 0.5, 0.5 - 0.5])
+
+
+def test_datamodule_serves_poses_flow_and_observed(toy_flow_dataset: Path) -> None:
+    from ogm_lightning.data import SequenceBatch, open_array
+
+    dm = OGMDataModule(root=str(toy_flow_dataset), batch_size=2, context=5, horizon=5)
+    dm.setup("fit")
+    assert dm.arrays_in_use == ["poses", "flow", "observed"]
+    batch = next(iter(dm.val_dataloader()))
+    assert isinstance(batch, SequenceBatch) and batch.eval is None
+    assert batch.poses.shape == (2, 10, 3) and batch.poses.dtype == torch.float32
+    assert batch.flow.shape == (2, 10, 2, 128, 128) and batch.flow.dtype == torch.float32
+    assert batch.observed.shape == (2, 10, 128, 128) and batch.observed.dtype == torch.uint8
+    m = dm.manifest
+    np.testing.assert_allclose(
+        batch.flow.numpy(), open_array(m, "val", "flow")[:2].astype(np.float32)
+    )
+    # observed, by definition: the ids with an occupied cell in frame 4
+    inst = np.asarray(open_array(m, "val", "instances")[:2])
+    occ = open_split(m, "val")[:2, :, 0]
+    for b in range(2):
+        seen = {int(i) for i in inst[b, 4][occ[b, 4] >= 0.5 * STORAGE_SCALE]} - {0}
+        want = np.where(inst[b] == 0, 0, np.where(np.isin(inst[b], list(seen)), 1, 2))
+        np.testing.assert_array_equal(batch.observed[b].numpy(), want)
+    assert (batch.observed == 1).any()
+    none = OGMDataModule(root=str(toy_flow_dataset), batch_size=2, arrays=[])
+    none.setup("fit")
+    b = next(iter(none.train_dataloader()))
+    assert b.poses is None and b.flow is None and b.observed is None
+
+
+def test_datamodule_poses_relative_to_the_first_frame(tiny_dataset: Path, tmp_path: Path) -> None:
+    from ogm_lightning.data.geometry import relative_pose
+
+    root = _copy(tiny_dataset, tmp_path)
+    rng = np.random.default_rng(0)
+    poses = np.load(root / "val.poses.npy")
+    poses[..., :2] = rng.uniform(-500, 500, poses[..., :2].shape)
+    poses[..., 2] = rng.uniform(-np.pi, np.pi, poses[..., 2].shape)
+    np.save(root / "val.poses.npy", poses)
+    dm = OGMDataModule(root=str(root), batch_size=4)
+    dm.setup("fit")
+    assert dm.arrays_in_use == ["poses"]
+    got = next(iter(dm.val_dataloader())).poses
+    np.testing.assert_allclose(got[:, 0].numpy(), 0.0, atol=1e-6)
+    for b in range(4):
+        ref = relative_pose(poses[b, 0], poses[b])
+        np.testing.assert_allclose(got[b].numpy(), ref, atol=1e-4)
+
+
+def test_datamodule_arrays_option_errors(tiny_dataset: Path) -> None:
+    with pytest.raises(ConfigError, match="data.arrays should be distinct names"):
+        OGMDataModule(root=str(tiny_dataset), arrays=["speed"])
+    dm = OGMDataModule(root=str(tiny_dataset), arrays=["poses", "flow"])
+    with pytest.raises(DataError, match=r"data.arrays \['flow'\] need the optional arrays"):
+        dm.setup("fit")
+
+
+def test_collate_keeps_none_fields() -> None:
+    from ogm_lightning.data import SequenceBatch, collate_sequences
+
+    a = SequenceBatch(torch.zeros(3, 1, 2, 2), torch.ones(3, 1, 2, 2), poses=torch.zeros(3, 3))
+    b = collate_sequences([a, a])
+    assert b.inputs.shape == (2, 3, 1, 2, 2) and b.poses.shape == (2, 3, 3)
+    assert b.eval is None and b.flow is None and b.observed is None
+    with pytest.raises(DataError, match="'poses' is missing in some items"):
+        collate_sequences([a, a._replace(poses=None)])
