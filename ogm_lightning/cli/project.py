@@ -42,6 +42,11 @@ def _parser() -> argparse.ArgumentParser:
     syn.add_argument("--recording-frames", type=int, default=None, help="frames per recording")
     syn.add_argument("--frame-interval", type=float, default=None, help="seconds per frame")
     syn.add_argument("--workers", type=int, default=None, help="worker processes")
+    syn.add_argument(
+        "--flow",
+        action="store_true",
+        help="also write the true backward flow and instance grids (about 0.6x the grids' size)",
+    )
     syn.add_argument("--overwrite", action="store_true", help="replace an existing directory")
 
     common = argparse.ArgumentParser(add_help=False)
@@ -313,6 +318,7 @@ def _prepare(args: argparse.Namespace) -> int:
             num_sequences=args.num_sequences,
             frame_interval=args.frame_interval,
             seed=args.seed,
+            flow=args.flow,
         )
         out = generate_dataset(cfg, args.out, workers=args.workers, overwrite=args.overwrite)
     from ogm_lightning.data.validate import validate_dataset
@@ -344,7 +350,8 @@ def _data(args: argparse.Namespace) -> int:
             f"{k}: {v.num_sequences} sequences × {v.sequence_length} frames"
             for k, v in m.splits.items()
         )
-        print(f"OK {Path(args.root)}: {sizes}; channels {', '.join(m.channels)}")
+        arrays = ", ".join(m.arrays) or "none"
+        print(f"OK {Path(args.root)}: {sizes}; channels {', '.join(m.channels)}; arrays {arrays}")
         return 0
     from ogm_lightning.data.format import load_manifest
 
