@@ -22,7 +22,8 @@ from make_waymo import make_waymo  # noqa: E402
 
 from ogm_lightning.channels import CHANNEL_INDEX, STORAGE_SCALE  # noqa: E402
 from ogm_lightning.data.dempster_shafer import PEDESTRIAN, STATIC, VEHICLE  # noqa: E402
-from ogm_lightning.data.format import load_manifest, open_split  # noqa: E402
+from ogm_lightning.data.format import load_manifest, open_array, open_split  # noqa: E402
+from ogm_lightning.data.geometry import relative_pose, se2_compose  # noqa: E402
 from ogm_lightning.data.sources import import_driving  # noqa: E402
 from ogm_lightning.data.sources.drive_import import READERS  # noqa: E402
 from ogm_lightning.data.sources.driving import (  # noqa: E402
@@ -236,6 +237,17 @@ def test_converted_grids_put_classes_and_the_wall_in_place(
     data = open_split(m, "train")
     assert data.shape[:2] == (2, 16)
     sx, sy = SENSOR_XY[source]
+    # every frame's grid pose (the LiDAR's x, y with the ego's heading), relative to the first
+    # frame's (KITTI's fixed frame starts at its first GPS fix)
+    assert m.arrays == ("poses",)
+    poses = open_array(m, "train", "poses")
+    for k in range(2):
+        world = World(k)
+        step = PERIOD[source] if source != "nuscenes" else 0.1
+        truth = np.array([se2_compose(world.ego(f * step), [sx, sy, 0.0]) for f in range(16)])
+        np.testing.assert_allclose(
+            relative_pose(poses[k, 0], poses[k]), relative_pose(truth[0], truth), atol=1e-4
+        )
     for k in range(2):
         world = World(k)
         for f in (3, 12):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import h5py
@@ -205,6 +206,8 @@ def test_ogm_hickle_round_trip(tmp_path: Path) -> None:
     m = load_manifest(import_ogm_arrays(tmp_path, tmp_path / "ds"))
     validate_dataset(m.root)
     assert not m.semantic_available and m.channels == CHANNELS
+    assert m.arrays == ()  # grids without poses: the manifest says so
+    assert json.loads((m.root / "manifest.json").read_text())["arrays"] == []
     assert m.splits["train"].num_sequences == 3  # a: 2 windows, b: 1 window; none crosses a → b
     assert m.splits["val"].num_sequences == 1
     train = open_split(m, "train")
@@ -288,6 +291,7 @@ def test_arrays_round_trip_reorders(tmp_path: Path) -> None:
     m = load_manifest(import_arrays(tmp_path / "x.npy", tmp_path / "ds", channels=names))
     validate_dataset(m.root)
     assert m.channels == CHANNELS and m.semantic_available
+    assert m.arrays == () and not list(m.root.glob("*.poses.npy"))  # no poses
     got = np.concatenate([open_split(m, s) for s in ("train", "val", "test")])
     np.testing.assert_array_equal(
         got, np.rint(x.astype(np.float32) * STORAGE_SCALE).astype(np.uint8)

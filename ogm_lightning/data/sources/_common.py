@@ -95,30 +95,38 @@ def resolve_windows(window_lengths: Mapping[str, int] | None) -> dict[str, int]:
 
 
 class Recording:
-    """A recording to import: a name, its frame count and a frame iterator factory."""
+    """A recording to import: a name, its frame count, a frame iterator factory and, when the
+    source knows them, the poses ``(num_frames, 3)`` of its grids (the format's ``poses``)."""
 
     def __init__(
-        self, name: str, num_frames: int, frames: Callable[[], Iterator[np.ndarray]]
+        self,
+        name: str,
+        num_frames: int,
+        frames: Callable[[], Iterator[np.ndarray]],
+        poses: np.ndarray | None = None,
     ) -> None:
         self.name, self.num_frames, self.frames = name, num_frames, frames
+        self.poses = poses
 
 
 def write_sequences(
     out_dir: str | os.PathLike,
     shapes: Mapping[str, tuple[int, int]],
-    items: Iterable[tuple[str, int, np.ndarray]],
+    items: Iterable[tuple[Any, ...]],
     **writer_kw: Any,
 ) -> Path:
     """The one writing path of every importer: a :class:`~ogm_lightning.data.writer.DatasetWriter`
     (atomic, class counts, ego footprint) with ``shapes[split] = (num_sequences, frames)``, fed one
-    stored sequence ``(T, C, H, W)`` uint8 at a time from ``items`` (``(split, index, sequence)``),
-    so memory stays bounded by one sequence. ``writer_kw`` are the writer's options."""
+    stored sequence ``(T, C, H, W)`` uint8 at a time from ``items`` (``(split, index, sequence)``,
+    or ``(split, index, sequence, arrays)`` with the optional arrays the writer's ``arrays``
+    option declares), so memory stays bounded by one sequence. ``writer_kw`` are the writer's
+    options."""
     with DatasetWriter(out_dir, **writer_kw) as writer:
         for split in SPLITS:
             if split in shapes:
                 writer.create_split(split, *shapes[split])
-        for split, index, seq in items:
-            writer.write(split, index, seq)
+        for split, index, seq, *arrays in items:
+            writer.write(split, index, seq, **(arrays[0] if arrays else {}))
     return Path(out_dir)
 
 
@@ -148,7 +156,10 @@ def write_windows(
             f"{lengths['train']} frames ({[r.name for r in recordings if split_names[r.name] == 'train'][:5]})"
         )
 
-    def windows() -> Iterator[tuple[str, int, np.ndarray]]:
+    # poses are written when every recording has them (the manifest's "arrays")
+    with_poses = all(r.poses is not None for r in recordings)
+
+    def windows() -> Iterator[tuple[str, int, np.ndarray, dict[str, np.ndarray]]]:
         for rec, split, first, n in plan:
             if n == 0:
                 continue
@@ -160,7 +171,8 @@ def write_windows(
                     continue
                 buf.append(frame)
                 if len(buf) == length:
-                    yield split, first + w, np.stack(buf)
+                    arrays = {"poses": rec.poses[k + 1 - length : k + 1]} if with_poses else {}
+                    yield split, first + w, np.stack(buf), arrays
                     buf, w = [], w + 1
                     if w == n:
                         break
@@ -170,6 +182,8 @@ def write_windows(
         "recordings": {r.name: split_names[r.name] for r in recordings},
         **writer_kw.pop("extra", {}),
     }
+    if with_poses:
+        writer_kw["arrays"] = ("poses",)
     return write_sequences(out_dir, shapes, windows(), seed=None, extra=extra, **writer_kw)
 
 

@@ -25,6 +25,7 @@ import numpy as np
 
 from ogm_lightning.channels import CHANNELS
 from ogm_lightning.data.dempster_shafer import EvidentialFuser, to_storage
+from ogm_lightning.data.format import FORMAT_VERSION
 from ogm_lightning.data.geometry import se2_compose
 from ogm_lightning.data.sources._common import (
     Recording,
@@ -83,6 +84,13 @@ def _check_sweep(sw: Sweep) -> None:
             )
 
 
+def grid_pose(sw: Sweep) -> np.ndarray:
+    """``(3,)`` pose ``(x, y, yaw)`` of the sweep's grid in the source's fixed frame: the LiDAR's
+    ``(x, y)`` on the ego, with the ego's heading (the format's ``poses``)."""
+    sx, sy = float(sw.sensor[0]), float(sw.sensor[1])
+    return se2_compose(se2_of(sw.ego_pose), np.array([sx, sy, 0.0]))
+
+
 def fuse_sweep(fuser: EvidentialFuser, sw: Sweep, opts: _Options) -> np.ndarray:
     """Fuse one sweep and return the stored frame ``(7, H, W)`` uint8."""
     _check_sweep(sw)
@@ -91,7 +99,7 @@ def fuse_sweep(fuser: EvidentialFuser, sw: Sweep, opts: _Options) -> np.ndarray:
     pts = pts[height_mask(pts, float(sw.sensor[2]), opts.z_limits)]
     codes = label_points(pts, sw.boxes, sw.classes) if opts.semantics else None
     sx, sy = float(sw.sensor[0]), float(sw.sensor[1])
-    pose = se2_compose(se2_of(sw.ego_pose), np.array([sx, sy, 0.0]))
+    pose = grid_pose(sw)
     fuser.update(pts[:, :2] - (sx, sy), codes, pose=pose)
     ch = fuser.channels()
     if not opts.semantics:
@@ -122,6 +130,7 @@ def _convert_scene(job: tuple[DrivingScene, _Options, str]) -> dict[str, Any]:
             tmp, mode="w+", dtype=np.uint8, shape=(len(seg), len(CHANNELS), h, w)
         )
         prev: tuple[float, np.ndarray] | None = None
+        poses = np.empty((len(seg), 3))
         for j, sw in enumerate(scene.sweeps([int(i) for i in seg])):
             t = float(times[seg[j]])
             if prev is not None:
@@ -133,10 +142,15 @@ def _convert_scene(job: tuple[DrivingScene, _Options, str]) -> dict[str, Any]:
                     )
             prev = (t, sw.ego_pose)
             arr[j] = fuse_sweep(fuser, sw, opts)
+            poses[j] = grid_pose(sw)
         arr.flush()
         del arr
         os.replace(tmp, final)
-        records.append({"name": rec, "frames": len(seg), "file": final.name})
+        poses_file = parts_dir / f"{stem}.{k}.poses.npy"
+        np.save(poses_file, poses)
+        records.append(
+            {"name": rec, "frames": len(seg), "file": final.name, "poses": poses_file.name}
+        )
     index = {"scene": scene.name, "records": records}
     tmp = parts_dir / f"{stem}.json.tmp"
     tmp.write_text(json.dumps(index))
@@ -258,7 +272,9 @@ def convert_scenes(
         "semantics": semantics,
         "class_map": dict(class_map),
     }
-    key = hashlib.sha256(json.dumps(params, sort_keys=True, default=str).encode()).hexdigest()
+    # the format version too: part files of an older format are not reused
+    keyed = {**params, "format_version": FORMAT_VERSION}
+    key = hashlib.sha256(json.dumps(keyed, sort_keys=True, default=str).encode()).hexdigest()
     parts = out.parent / f".{out.name}.parts"
     key_file = parts / "params.json"
     if parts.exists():
@@ -289,7 +305,9 @@ def convert_scenes(
     for s in scenes:
         index = json.loads((parts / f"{_part_name(s.name)}.json").read_text())
         for r in index["records"]:
-            recordings.append(Recording(r["name"], int(r["frames"]), _frames_of(parts / r["file"])))
+            frames = _frames_of(parts / r["file"])
+            poses = np.load(parts / r["poses"])
+            recordings.append(Recording(r["name"], int(r["frames"]), frames, poses))
             split_names[r["name"]] = splits[s.name]
     data_card = {
         "source": source,
