@@ -45,7 +45,7 @@ def _parser() -> argparse.ArgumentParser:
     syn.add_argument(
         "--flow",
         action="store_true",
-        help="also write the true backward flow and instance grids (about 0.6x the grids' size)",
+        help="also write the true backward flow and instance grids (about 0.86x the grids' size)",
     )
     syn.add_argument("--overwrite", action="store_true", help="replace an existing directory")
 

@@ -54,7 +54,7 @@ class SyntheticConfig:
         seed: master seed.
         world_params: extra keyword arguments for the world.
         flow: also write the true backward flow and instance grids (the format's ``flow`` and
-            ``instances`` arrays, about 0.6 times the grids' bytes); poses are always written.
+            ``instances`` arrays, about 0.86 times the grids' bytes); poses are always written.
     """
 
     world: str = "evidential"
