@@ -602,7 +602,7 @@ def test_datamodule_serves_poses_flow_and_observed(toy_flow_dataset: Path) -> No
     inst = np.asarray(open_array(m, "val", "instances")[:2])
     occ = open_split(m, "val")[:2, :, 0]
     for b in range(2):
-        seen = {int(i) for i in inst[b, 4][occ[b, 4] >= 0.5 * STORAGE_SCALE]} - {0}
+        seen = {int(i) for i in inst[b, 4][occ[b, 4] >= 2 / 3 * STORAGE_SCALE]} - {0}
         want = np.where(inst[b] == 0, 0, np.where(np.isin(inst[b], list(seen)), 1, 2))
         np.testing.assert_array_equal(batch.observed[b].numpy(), want)
     assert (batch.observed == 1).any()

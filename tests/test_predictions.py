@@ -366,7 +366,7 @@ def test_trainer_predict_with_index_and_context(tmp_path, tiny_dm):
     p = load_predictions(tmp_path / "out" / "predictions")
     assert p.manifest.context == 2 and p.manifest.context_channels == ("occupancy",)
     for i in range(len(base)):
-        x, y = base[i]
+        x, y = base[i][:2]
         seq = p.sequence(i)
         np.testing.assert_array_equal(seq["context"], x[:2].numpy())
         np.testing.assert_array_equal(seq["target"], y[2:].numpy())
