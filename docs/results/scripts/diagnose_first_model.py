@@ -90,7 +90,7 @@ def build(v: Variant) -> OGMTask:
 def evaluate(task: OGMTask, batch: tuple[torch.Tensor, torch.Tensor]) -> dict[str, float]:
     """Closed-loop rollout of one batch ``(B, 10, 1, H, W)``; statistics of the future frames."""
     task.eval()
-    inputs, target = batch
+    inputs, target = batch[0], batch[1]
     preds, _ = task(inputs, targets=target)
     c = task.context
     fut_p, fut_t = preds[:, c - 1 :, 0], target[:, c:, 0]
@@ -122,7 +122,7 @@ def train(v: Variant, steps: int, dm: OGMDataModule, val_batch, seed: int = 0) -
         for batch in [fixed] * len(loader) if v.overfit else loader:
             if step >= steps:
                 break
-            inputs, target = batch
+            inputs, target = batch[0], batch[1]
             b, t = inputs.shape[:2]
             mask = task.sampling.mask(b, t, task.context, step)
             preds, logits = task(inputs, targets=target, sampling_mask=mask)

@@ -42,7 +42,7 @@ def run(
     t0 = time.perf_counter()
     first = last = float("nan")
     for step in range(steps):
-        inputs, target = train[step % len(train)]
+        inputs, target = train[step % len(train)][:2]
         mask = torch.zeros(inputs.shape[0], inputs.shape[1] - 2, dtype=torch.bool)
         mask[:, : c - 1] = True  # ground truth inside the context, closed loop after it
         preds, logits = task(inputs, sampling_mask=mask)
@@ -57,7 +57,7 @@ def run(
     moved = []
     task.eval()
     with torch.no_grad():
-        for inputs, target in val:
+        for inputs, target, *_ in val:
             preds, _ = task(inputs)
             fut_p, fut_t = preds[:, c - 1 :, 0].clamp(0, 1), target[:, c:, 0]
             pers = target[:, c - 1 : c, 0].expand_as(fut_t)
