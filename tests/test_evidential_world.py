@@ -169,6 +169,16 @@ def test_objects_flow_rotation_against_the_footprints() -> None:
         else:
             assert (np.abs(q[:, 0]) <= length / 2 + 1e-6).all()
             assert (np.abs(q[:, 1]) <= width / 2 + 1e-6).all()
+    # the footprints at t, drawn by brute force over every cell centre of t's grid
+    rr, cc = np.meshgrid(np.arange(64) + 0.5, np.arange(64) + 0.5, indexing="ij")
+    centres = np.stack([(cc - 32) / 3, (32 - rr) / 3], axis=-1)
+    for k, (_prev, now, length, width, disc_) in enumerate(objects):
+        q = to_local(centres, relative_pose(ego, now))
+        if disc_:
+            want = np.hypot(q[..., 0], q[..., 1]) <= length / 2
+        else:
+            want = (np.abs(q[..., 0]) <= length / 2) & (np.abs(q[..., 1]) <= width / 2)
+        np.testing.assert_array_equal(inst == k + 1, want)
     static = inst == 0
     np.testing.assert_allclose(
         flow[:, static], ego_flow(ego_prev, ego, (64, 64), 1 / 3)[:, static], atol=1e-4

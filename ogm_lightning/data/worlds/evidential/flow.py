@@ -41,19 +41,23 @@ def objects_flow(
     world = to_parent(centres, ego)  # (N, N, 2)
     before = world.copy()  # world point at t - 1 of each cell's content
     instances = np.zeros((n, n), np.uint16)
-    reach = np.hypot(n, n) * cell_size / 2
     for i, (prev, now, length, width, disc) in enumerate(objects):
-        if np.hypot(now[0] - ego[0], now[1] - ego[1]) > reach + max(length, width):
+        # only the cells of the object's bounding square can hold its footprint
+        r0, c0 = metric_to_grid(to_local(now[:2], ego), n, cell_size)
+        half = np.hypot(length, width) / 2 / cell_size + 1
+        rows = slice(max(0, int(r0 - half)), max(0, min(n, int(r0 + half) + 1)))
+        cols = slice(max(0, int(c0 - half)), max(0, min(n, int(c0 + half) + 1)))
+        if rows.start >= rows.stop or cols.start >= cols.stop:
             continue
-        local = to_local(world, now)
+        local = to_local(world[rows, cols], now)
         if disc:
             inside = np.hypot(local[..., 0], local[..., 1]) <= length / 2
         else:
             inside = (np.abs(local[..., 0]) <= length / 2) & (np.abs(local[..., 1]) <= width / 2)
         if not inside.any():
             continue
-        instances[inside] = i + 1
-        before[inside] = to_parent(local[inside], prev)
+        instances[rows, cols][inside] = i + 1
+        before[rows, cols][inside] = to_parent(local[inside], prev)
     rc_before = metric_to_grid(to_local(before, ego_prev), n, cell_size)
     rc_now = metric_to_grid(centres, n, cell_size)
     d = rc_now - rc_before  # (N, N, 2) = (d_row, d_col)
