@@ -161,7 +161,7 @@ class HorizonCurves(Callback):
             extra = None
             if ds_eval is not None:
                 items = [ds_eval[i] for i in chunk]
-                if len(items[0]) > 2:
+                if len(items[0]) > 2 and items[0][2] is not None:
                     extra = torch.stack([it[2] for it in items]).to(y.device)
             evaluator.update(p, y.float(), extra)
         return evaluator.results(pl_module.model_name)

@@ -251,7 +251,7 @@ class PredictionGrid(Callback):
         if kernel.semantic:
             ds = self._dm.dataset(self.split, self._frames, with_eval=True)
             items = [ds[i] for i in self.indices]
-            extra = torch.stack([it[2] for it in items]) if len(items[0]) > 2 else None
+            extra = torch.stack([it[2] for it in items]) if len(items[0]) > 2 and items[0][2] is not None else None
             sem = spec.semantics(torch.from_numpy(y), extra)[:, ctx:]
         out = []
         for k in range(len(self.indices)):
