@@ -14,6 +14,7 @@ from ogm_lightning.data.format import load_manifest, open_split
 from ogm_lightning.data.geometry import to_local
 from ogm_lightning.data.sources import (
     IMPORTERS,
+    FusionOptions,
     assign_splits,
     import_arrays,
     import_ogm_arrays,
@@ -93,7 +94,8 @@ def test_point_clouds_round_trip(tmp_path: Path) -> None:
         src,
         tmp_path / "ds",
         split_of={"rec_a": "train", "rec_b": "val", "rec_c": "test"},
-        max_range=30.0,
+        fusion=FusionOptions(max_range=30.0),
+        workers=0,
     )
     m = validate_dataset(out)
     assert m.semantic_available and m.channels == CHANNELS
@@ -442,7 +444,8 @@ def test_importers_write_the_ego_footprint(tmp_path: Path) -> None:
     src.mkdir()
     _recording(src / "rec_a.npz", rng, 10)
     out = import_point_clouds(
-        src, tmp_path / "p", split_of={"rec_a": "train"}, grid_size=32, ego_footprint=(3.0, 1.4)
+        src, tmp_path / "p", split_of={"rec_a": "train"}, fusion=FusionOptions(grid_size=32),
+        ego_footprint=(3.0, 1.4)
     )
     m = load_manifest(out)
     assert m.ego == (3.0, 1.4)
@@ -452,7 +455,8 @@ def test_importers_write_the_ego_footprint(tmp_path: Path) -> None:
     veh = open_split(m, "train")[0, :, CHANNEL_INDEX["vehicle"]]
     assert (veh[:, rows[0] : rows[-1] + 1, cols[0] : cols[-1] + 1] == STORAGE_SCALE).all()
     none = import_point_clouds(
-        src, tmp_path / "p0", split_of={"rec_a": "train"}, grid_size=32, ego_footprint=None
+        src, tmp_path / "p0", split_of={"rec_a": "train"}, fusion=FusionOptions(grid_size=32),
+        ego_footprint=None
     )
     assert load_manifest(none).ego is None
     np.save(

@@ -33,10 +33,9 @@ import os
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import torch
 
 from ogm_lightning.channels import (
     CHANNELS,
@@ -46,6 +45,9 @@ from ogm_lightning.channels import (
 )
 from ogm_lightning.data.geometry import rectangle_mask
 from ogm_lightning.errors import ConfigError, DataError
+
+if TYPE_CHECKING:  # torch is imported where a tensor is made: the data commands start without it
+    import torch
 
 FORMAT_VERSION = 2
 SPLITS: tuple[str, ...] = ("train", "val", "test", "test_long")
@@ -108,6 +110,8 @@ class Manifest:
         ``None`` when the data hold no ego vehicle. The object metrics' ``ego_mask`` option."""
         if self.ego is None:
             return None
+        import torch
+
         box = rectangle_mask(*self.ego, grid_size=self.grid_shape, cell_size=self.cell_size)
         return torch.from_numpy(np.ascontiguousarray(box))
 

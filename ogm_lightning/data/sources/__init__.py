@@ -17,12 +17,13 @@ are left out of the data set; ``train`` must have one.
 
 Formats
 -------
-``points`` (:func:`import_point_clouds`): one ``.npz`` per recording (the file stem is its name):
+``points`` (:func:`import_point_clouds`): one ``.npz`` per recording (the file stem is its name),
+fused like the driving sources (:func:`convert_scenes`: worker processes, resumable):
 
 * ``points``: ``(N, 2)`` or ``(N, 3)`` float, every LiDAR return of every frame, metres, in the ego
   frame of its own frame (x forward, y left, z up, origin at the LiDAR). With a z column, returns
-  outside ``z_limits`` (default ``(-1.5, 1.2)`` m relative to the LiDAR) are dropped as ground or
-  overhang; ``(N, 2)`` points should have the ground removed already.
+  outside ``FusionOptions.z_limits`` (default ``(-1.5, 1.2)`` m relative to the LiDAR) are dropped
+  as ground or overhang; ``(N, 2)`` points should have the ground removed already.
 * ``frame_index``: ``(N,)`` int, the frame of each point, ``0 <= frame_index < T``.
 * ``poses``: ``(T, 3)`` float, the ego pose ``(x, y, yaw)`` of each frame in one world frame
   (metres, radians); it defines ``T``.
@@ -74,9 +75,13 @@ Every importer takes ``ego_footprint=(length, width)`` in metres (default
 :data:`~ogm_lightning.channels.DEFAULT_EGO_FOOTPRINT_M`, ``None`` for data without an ego vehicle)
 and writes it to the manifest's ``ego`` field; ``points`` also paints it into the grids.
 
+Driving sources (``nuscenes``, ``av2``, ``waymo``, ``kitti``) are registered next to their readers
+(:class:`DrivingSource` records in :data:`SOURCES`) and converted by :func:`import_driving`.
+
 Layout: :mod:`~ogm_lightning.data.sources.points`, :mod:`~ogm_lightning.data.sources.ogm`,
-:mod:`~ogm_lightning.data.sources.arrays`, and the shared windows / writing path in
-``_common.py``.
+:mod:`~ogm_lightning.data.sources.arrays`, the driving readers and their shared path
+(:mod:`~ogm_lightning.data.sources.driving`, :mod:`~ogm_lightning.data.sources.driving_convert`),
+and the shared windows / writing path in ``_common.py``.
 """
 
 from __future__ import annotations
@@ -85,6 +90,8 @@ from collections.abc import Callable
 from functools import partial
 from pathlib import Path
 
+# each reader module registers its source (SOURCES) when imported
+from ogm_lightning.data.sources import av2, kitti, nuscenes, waymo  # noqa: F401
 from ogm_lightning.data.sources._common import (
     DEFAULT_FRACTIONS,
     DEFAULT_WINDOWS,
@@ -92,23 +99,33 @@ from ogm_lightning.data.sources._common import (
     write_sequences,
 )
 from ogm_lightning.data.sources.arrays import import_arrays
-from ogm_lightning.data.sources.drive_import import import_driving, import_driving_args
-from ogm_lightning.data.sources.driving import DRIVING_SOURCES
+from ogm_lightning.data.sources.drive_import import import_driving
+from ogm_lightning.data.sources.driving import (
+    SOURCES,
+    DrivingSource,
+    driving_source,
+    register_source,
+)
+from ogm_lightning.data.sources.driving_convert import FusionOptions, convert_scenes
 from ogm_lightning.data.sources.ogm import import_ogm_arrays
 from ogm_lightning.data.sources.points import import_point_clouds, read_point_cloud_recording
 
 __all__ = [
-    "DRIVING_SOURCES",
-    "IMPORTERS",
     "DEFAULT_FRACTIONS",
     "DEFAULT_WINDOWS",
+    "IMPORTERS",
+    "SOURCES",
+    "DrivingSource",
+    "FusionOptions",
     "assign_splits",
-    "import_point_clouds",
-    "import_ogm_arrays",
+    "convert_scenes",
+    "driving_source",
     "import_arrays",
     "import_driving",
-    "import_driving_args",
+    "import_ogm_arrays",
+    "import_point_clouds",
     "read_point_cloud_recording",
+    "register_source",
     "write_sequences",
 ]
 
@@ -116,6 +133,6 @@ IMPORTERS: dict[str, Callable[..., Path]] = {
     "points": import_point_clouds,
     "ogm": import_ogm_arrays,
     "arrays": import_arrays,
-    **{name: partial(import_driving, name) for name in DRIVING_SOURCES},
+    **{name: partial(import_driving, name) for name in SOURCES},
 }
 """Format name → importer (``prepare`` subcommands)."""

@@ -23,6 +23,7 @@ from ogm_lightning.channels import (
 from ogm_lightning.data.dempster_shafer import to_storage
 from ogm_lightning.data.format import SPLITS, NpyRows
 from ogm_lightning.data.sources._common import assign_splits, open_npz, write_sequences
+from ogm_lightning.data.sources.driving_convert import FusionOptions
 from ogm_lightning.data.validate import check_stored_values
 from ogm_lightning.errors import ConfigError, DataError
 
@@ -153,8 +154,8 @@ def import_arrays(
     split: str | None = None,
     fractions: Mapping[str, float] | None = None,
     seed: int | None = None,
-    frame_interval: float = 0.1,
-    cell_size: float = 1 / 3,
+    frame_interval: float = FusionOptions.frame_interval,
+    cell_size: float = FusionOptions.cell_size,
     ego_footprint: tuple[float, float] | None = DEFAULT_EGO_FOOTPRINT_M,
     overwrite: bool = False,
 ) -> Path:
@@ -175,7 +176,8 @@ def import_arrays(
             split). An integer: the sequences are shuffled into the splits with this seed (the
             same seed gives the same splits; each split keeps array order), recorded in the
             manifest. ``.npz`` files whose keys are split names keep their splits either way.
-        frame_interval, cell_size: recorded in the manifest.
+        frame_interval, cell_size: recorded in the manifest (default: those of
+            :class:`~ogm_lightning.data.sources.driving_convert.FusionOptions`).
         ego_footprint: the ego ``(length, width)`` metres of the data, written to the manifest's
             ``ego`` (nothing is painted); ``None`` when the data hold no ego vehicle.
         overwrite: replace an existing ``out_dir``.

@@ -27,7 +27,14 @@ from typing import Any
 
 import numpy as np
 
-from ogm_lightning.data.sources.driving import DrivingScene, Sweep, class_codes
+from ogm_lightning.data.sources.driving import (
+    DrivingScene,
+    DrivingSource,
+    Sweep,
+    class_codes,
+    load_card,
+    register_source,
+)
 from ogm_lightning.data.sources.rigid import (
     check_ego_rotation,
     check_rotation,
@@ -217,3 +224,15 @@ def read_av2(
             raise DataError(f"{root}: no logs named {missing}")
         logs = [p for p in logs if p.name in set(scenes)]
     return [AV2Log(p, class_map) for p in logs]
+
+
+SOURCE = register_source(
+    DrivingSource(
+        name="av2",
+        reader=read_av2,
+        default_version="sensor",
+        help="Argoverse 2 Sensor / LiDAR dataset (feather) → evidential grids",
+        card=load_card("av2"),
+    )
+)
+"""The ``av2`` record of :data:`~ogm_lightning.data.sources.driving.SOURCES`."""

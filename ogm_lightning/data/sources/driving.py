@@ -1,10 +1,16 @@
-"""The path every driving-data reader (``nuscenes``, ``av2``, ``waymo``, ``kitti``) shares: class
-maps, the ground / height filter, box labels of returns, resampling to the frame rate, and the
-resumable, parallel conversion into an evidential data set (:mod:`.driving_convert`).
+"""The path every driving-data reader (``nuscenes``, ``av2``, ``waymo``, ``kitti``) shares: the
+source registry, class maps, the ground / height filter, box labels of returns, resampling to the
+frame rate, and the resumable, parallel conversion into an evidential data set
+(:mod:`.driving_convert`).
 
 A reader turns its format into :class:`DrivingScene` objects (picklable, cheap until read). Each
 scene yields :class:`Sweep` records: the returns of one LiDAR sweep in the ego frame, the LiDAR
 origin, the ego pose in the world, and the ego-frame boxes with their class codes.
+
+Each reader module registers its source with one :class:`DrivingSource` record
+(:func:`register_source`): its name, reader, default version, one-line help and data card. The
+``prepare`` subcommands and :func:`~ogm_lightning.data.sources.import_driving` read
+:data:`SOURCES`; importing :mod:`ogm_lightning.data.sources` registers every shipped reader.
 
 Grid frame
 ----------
@@ -28,8 +34,9 @@ from it is an error naming it, unless mapped explicitly (``extra_classes``).
 
 from __future__ import annotations
 
+import inspect
 import json
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from importlib import resources
 from typing import Any
@@ -37,22 +44,22 @@ from typing import Any
 import numpy as np
 
 from ogm_lightning.data.dempster_shafer.labels import _FROM_PRIORITY, _PRIORITY, LABEL_CODES, STATIC
-from ogm_lightning.errors import ConfigError, DataError
+from ogm_lightning.errors import ConfigError, DataError, unknown_name
 
 __all__ = [
-    "DRIVING_SOURCES",
+    "SOURCES",
     "DrivingScene",
+    "DrivingSource",
     "Sweep",
     "class_codes",
+    "driving_source",
     "frame_segments",
     "height_mask",
     "label_points",
     "load_card",
+    "register_source",
     "resolve_class_map",
 ]
-
-DRIVING_SOURCES = ("nuscenes", "av2", "waymo", "kitti")
-"""Sources with a shipped class map and data card (``class_maps/<source>.json``)."""
 
 MAX_EGO_SPEED = 70.0
 """Largest plausible ego speed in m/s between two frames; faster means poses not in metres."""
@@ -67,13 +74,16 @@ class Sweep:
     """One LiDAR sweep, in the ego frame at the sweep's time.
 
     Attributes:
-        points: ``(N, 3)`` float returns ``(x, y, z)`` in metres (ego frame).
+        points: ``(N, 3)`` float returns ``(x, y, z)`` in metres (ego frame); ``(N, 2)`` returns
+            ``(x, y)`` of a source without heights skip the height filter.
         sensor: ``(3,)`` LiDAR origin in the ego frame (the rays' start).
         ego_pose: ``(4, 4)`` ``world_from_ego`` at the sweep's time.
         boxes: ``(M, 7)`` ``(cx, cy, cz, length, width, height, yaw)`` ego-frame boxes (centre of
             the box, yaw about ``z`` from the ego's ``x``); ``(0, 7)`` when none.
         classes: ``(M,)`` int8 class codes of the boxes (:data:`LABEL_CODES`).
         where: the file the sweep came from (for messages).
+        codes: ``(N,)`` int8 class codes of the returns themselves, for a source that labels
+            returns instead of boxes (then ``boxes`` are not used); ``None`` otherwise.
     """
 
     points: np.ndarray
@@ -82,6 +92,7 @@ class Sweep:
     boxes: np.ndarray = field(default_factory=lambda: np.zeros((0, 7)))
     classes: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int8))
     where: str = ""
+    codes: np.ndarray | None = None
 
 
 class DrivingScene:
@@ -103,20 +114,78 @@ class DrivingScene:
 
 
 # --------------------------------------------------------------------------------------------
-# Class maps and data cards
+# The source registry, class maps and data cards
 # --------------------------------------------------------------------------------------------
 
 
+@dataclass(frozen=True)
+class DrivingSource:
+    """One driving data source, registered next to its reader (:func:`register_source`).
+
+    Attributes:
+        name: the source's name (``prepare NAME``, :func:`~ogm_lightning.data.sources.import_driving`).
+        reader: ``reader(root, *, class_map, scenes[, version]) -> [DrivingScene, ...]``; it takes
+            ``version`` when the format has table folders to choose from.
+        default_version: the version read (or recorded in the data card) by default.
+        help: one line for ``prepare --help``.
+        card: the class map and data card (:func:`load_card`): ``title``, ``licence``,
+            ``ego_vehicle``, ``z_limits_m``, ``class_map``.
+    """
+
+    name: str
+    reader: Callable[..., Sequence[DrivingScene]]
+    default_version: str
+    help: str
+    card: Mapping[str, Any]
+
+    def read(
+        self,
+        root: Any,
+        *,
+        class_map: Mapping[str, str],
+        scenes: Sequence[str] | None,
+        version: str,
+    ) -> list[DrivingScene]:
+        """The scenes under ``root`` (``version`` is passed when the reader takes one)."""
+        kwargs: dict[str, Any] = {"class_map": class_map, "scenes": scenes}
+        if "version" in inspect.signature(self.reader).parameters:
+            kwargs["version"] = version
+        return list(self.reader(root, **kwargs))
+
+
+SOURCES: dict[str, DrivingSource] = {}
+"""Source name → :class:`DrivingSource`, filled by :func:`register_source` in each reader module."""
+
+
+def register_source(source: DrivingSource) -> DrivingSource:
+    """Add ``source`` to :data:`SOURCES` (once per name); returns it."""
+    if source.name in SOURCES and SOURCES[source.name] != source:
+        raise ConfigError(f"driving source {source.name!r} is registered twice")
+    SOURCES[source.name] = source
+    return source
+
+
+def driving_source(name: str) -> DrivingSource:
+    """The registered source ``name``.
+
+    Raises:
+        ConfigError: an unknown name, listing the registered ones.
+    """
+    if name not in SOURCES:
+        raise unknown_name("driving source", name, list(SOURCES))
+    return SOURCES[name]
+
+
 def load_card(source: str) -> dict[str, Any]:
-    """The shipped class map and data card of ``source`` (``class_maps/<source>.json``)."""
-    if source not in DRIVING_SOURCES:
-        raise ConfigError(f"unknown source {source!r}; valid: {', '.join(DRIVING_SOURCES)}")
-    text = (
-        resources.files("ogm_lightning.data.sources")
-        .joinpath("class_maps", f"{source}.json")
-        .read_text()
-    )
-    return json.loads(text)
+    """The shipped class map and data card of ``source`` (``class_maps/<source>.json``).
+
+    Raises:
+        ConfigError: no card of that name ships with the package.
+    """
+    path = resources.files("ogm_lightning.data.sources").joinpath("class_maps", f"{source}.json")
+    if not path.is_file():
+        raise ConfigError(f"no data card class_maps/{source}.json for source {source!r}")
+    return json.loads(path.read_text())
 
 
 def resolve_class_map(
@@ -150,7 +219,8 @@ def class_codes(
     if unknown:
         raise DataError(
             f"{where}: categories {unknown} are not in the class map; map them explicitly with "
-            "--map CATEGORY=CLASS (CLASS one of vehicle, pedestrian, cyclist, static)"
+            "extra_classes {CATEGORY: CLASS} (CLASS one of vehicle, pedestrian, cyclist, static; "
+            "on the command line --extra_classes '{CATEGORY: CLASS}')"
         )
     return np.array([LABEL_CODES[class_map[c]] for c in cats], dtype=np.int8)
 

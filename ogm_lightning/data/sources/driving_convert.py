@@ -1,5 +1,6 @@
-"""The resumable, parallel conversion of driving scenes (:mod:`.driving`) into an evidential
-data set: :func:`convert_scenes`.
+"""The resumable, parallel conversion of driving scenes (:mod:`.driving`) and point-cloud
+recordings (:mod:`.points`) into an evidential data set: :func:`convert_scenes`, with the grid and
+fusion settings of every LiDAR importer in one :class:`FusionOptions`.
 
 Scenes are fused in worker processes, one scene per task, each writing its frames to a part file
 in ``.<out>.parts/`` next to the output (written to a temporary name, then renamed). A killed
@@ -19,7 +20,7 @@ import shutil
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
@@ -41,12 +42,49 @@ from ogm_lightning.data.sources.driving import (
     frame_segments,
     height_mask,
     label_points,
-    load_card,
 )
 from ogm_lightning.data.sources.rigid import se2_of
 from ogm_lightning.errors import ConfigError, DataError
 
-__all__ = ["convert_scenes", "fuse_sweep"]
+__all__ = ["FusionOptions", "convert_scenes", "fuse_sweep"]
+
+
+@dataclass(frozen=True)
+class FusionOptions:
+    """The frame rate, the grid and the evidential fusion of a LiDAR import.
+
+    Args:
+        frame_interval: seconds between frames; sweeps are resampled to it.
+        grid_size: cells per side of the square grid.
+        cell_size: metres per cell.
+        max_range: LiDAR range in metres; returns beyond it are not fused.
+        discount_factor: ageing factor of the previous grid per frame, in ``[0, 1]``.
+        occupied_mass: the sensor model's ``m(O)`` of a hit cell, in ``(0, 1]``.
+        free_mass: the sensor model's ``m(F)`` of a cell a ray crosses, in ``(0, 1]``.
+        z_limits: ``[z_min, z_max]`` metres relative to the LiDAR: returns below are ground, above
+            overhang (``null``: the source's, ``z_limits_m`` of its data card).
+    """
+
+    frame_interval: float = 0.1
+    grid_size: int = 128
+    cell_size: float = 1 / 3
+    max_range: float = 40.0
+    discount_factor: float = 0.9
+    occupied_mass: float = 0.95
+    free_mass: float = 0.95
+    z_limits: tuple[float, float] | None = None
+
+    def fuser_kwargs(self, ego_footprint: tuple[float, float] | None) -> dict[str, Any]:
+        """Keyword arguments of :class:`~ogm_lightning.data.dempster_shafer.EvidentialFuser`."""
+        return dict(
+            grid_size=int(self.grid_size),
+            cell_size=float(self.cell_size),
+            discount_factor=float(self.discount_factor),
+            occupied_mass=float(self.occupied_mass),
+            free_mass=float(self.free_mass),
+            max_range=float(self.max_range),
+            ego_footprint=None if ego_footprint is None else tuple(ego_footprint),
+        )
 
 
 # --------------------------------------------------------------------------------------------
@@ -64,8 +102,10 @@ class _Options:
 
 def _check_sweep(sw: Sweep) -> None:
     pts = sw.points
-    if pts.ndim != 2 or pts.shape[1] < 3:
-        raise DataError(f"{sw.where}: points should be (N, 3+), got {pts.shape}")
+    if pts.ndim != 2 or pts.shape[1] < 2:
+        raise DataError(f"{sw.where}: points should be (N, 3+) or (N, 2), got {pts.shape}")
+    if sw.codes is not None and sw.codes.shape != (len(pts),):
+        raise DataError(f"{sw.where}: codes should be ({len(pts)},), got {sw.codes.shape}")
     if len(pts):
         r = float(np.abs(pts[:, :2]).max())
         if r > MAX_POINT_RANGE:
@@ -87,9 +127,13 @@ def fuse_sweep(fuser: EvidentialFuser, sw: Sweep, opts: _Options) -> np.ndarray:
     """Fuse one sweep and return the stored frame ``(7, H, W)`` uint8."""
     _check_sweep(sw)
     pts = np.asarray(sw.points[:, :3], dtype=np.float64)
-    pts = pts[np.isfinite(pts).all(axis=1)]
-    pts = pts[height_mask(pts, float(sw.sensor[2]), opts.z_limits)]
-    codes = label_points(pts, sw.boxes, sw.classes) if opts.semantics else None
+    keep = np.isfinite(pts).all(axis=1)
+    if pts.shape[1] == 3:
+        keep &= height_mask(pts, float(sw.sensor[2]), opts.z_limits)
+    pts = pts[keep]
+    codes = None
+    if opts.semantics:
+        codes = sw.codes[keep] if sw.codes is not None else label_points(pts, sw.boxes, sw.classes)
     sx, sy = float(sw.sensor[0]), float(sw.sensor[1])
     pose = se2_compose(se2_of(sw.ego_pose), np.array([sx, sy, 0.0]))
     fuser.update(pts[:, :2] - (sx, sy), codes, pose=pose)
@@ -168,59 +212,60 @@ def convert_scenes(
     out_dir: str | os.PathLike,
     *,
     source: str,
+    card: Mapping[str, Any],
     version: str | None = None,
-    root: str | os.PathLike,
+    root: str | os.PathLike | Sequence[str | os.PathLike],
     class_map: Mapping[str, str],
     split_of: Mapping[str, str] | None = None,
     fractions: Mapping[str, float] | None = None,
     window_lengths: Mapping[str, int] | None = None,
     skip_frames: int = 0,
     seed: int = 0,
-    frame_interval: float = 0.1,
-    grid_size: int = 128,
-    cell_size: float = 1 / 3,
-    max_range: float = 40.0,
-    occupied_mass: float = 0.95,
-    free_mass: float = 0.95,
-    discount_factor: float = 0.9,
-    z_limits: tuple[float, float] | None = None,
-    ego_footprint: tuple[float, float] | None | str = "card",
+    fusion: FusionOptions = FusionOptions(),
+    ego_footprint: tuple[float, float] | None | Literal["card"] = "card",
     workers: int | None = None,
     progress: bool = True,
     overwrite: bool = False,
 ) -> Path:
-    """Convert the scenes of a driving source into an evidential 7-channel data set.
+    """Convert scenes of a LiDAR source into an evidential 7-channel data set.
 
     Scenes are whole recordings for the split assignment (:func:`~ogm_lightning.data.sources.assign_splits`
     over scene names); a scene cut by a gap (:func:`frame_segments`) gives several recordings
-    ``<scene>#<k>`` of the same split. The manifest's ``extra.data_card`` records the source,
-    version, scenes, frame rate, class map, ego vehicle, z limits and the licence note.
+    ``<scene>#<k>`` of the same split. Windows of ``window_lengths[split]`` frames are cut from
+    each recording, never across recordings; ``skip_frames`` frames at the start of each
+    recording are fused but not written (history for the first window). The manifest's
+    ``extra.data_card`` records the source, version, scenes, frame rate, class map, ego vehicle, z
+    limits and the licence note.
 
     Args:
         scenes: the scenes to convert (from a reader).
         out_dir: new data set directory.
-        source: a name of :data:`DRIVING_SOURCES` (its data card).
-        version, root: recorded in the data card.
+        source: the source's name (the manifest's generator ``import:<source>``).
+        card: the source's data card (:attr:`DrivingSource.card`).
+        version: recorded in the data card.
+        root: the data root(s) the scenes came from (recorded).
         class_map: category → class used by the reader (recorded).
-        split_of, fractions, seed, window_lengths, skip_frames, frame_interval: as in
-            :func:`~ogm_lightning.data.sources.import_point_clouds`.
-        grid_size, cell_size, max_range, occupied_mass, free_mass, discount_factor: fusion options
-            (:class:`~ogm_lightning.data.dempster_shafer.EvidentialFuser`).
-        z_limits: ``(z_min, z_max)`` metres relative to the LiDAR (default: the source's).
-        ego_footprint: ``(length, width)`` metres; ``"card"`` (default) uses the source's vehicle,
-            ``None`` paints none.
+        split_of: scene name → split (default: by ``fractions``).
+        fractions: split fractions of the scenes, e.g. ``{train: 0.8, val: 0.1, test: 0.1}``.
+        window_lengths: frames per window per split (default 10, test_long 20).
+        skip_frames: frames fused but not written at the start of each recording.
+        seed: seed of the shuffle of scenes into splits.
+        fusion: frame rate, grid and fusion settings.
+        ego_footprint: ``[length, width]`` metres painted as the ego vehicle; ``card`` (default)
+            uses the source's vehicle, ``null`` paints none.
         workers: worker processes (default ``min(cpu_count, 8)``; 0 or 1 converts in-process).
         progress: show a progress bar with ETA.
         overwrite: replace an existing ``out_dir``.
     """
-    card = load_card(source)
     out = Path(out_dir)
+    roots = [root] if isinstance(root, (str, os.PathLike)) else list(root)
+    where = ", ".join(str(r) for r in roots)
     if not scenes:
-        raise DataError(f"{root}: no {source} scenes found")
+        raise DataError(f"{where}: no {source} scenes found")
     names = [s.name for s in scenes]
     dup = sorted({n for n in names if names.count(n) > 1})
     if dup:
-        raise DataError(f"{root}: scene names must be unique; repeated: {dup}")
+        raise DataError(f"{where}: scene names must be unique; repeated: {dup}")
     if out.exists() and not overwrite:
         raise DataError(f"{out}: already exists; choose another --out or pass overwrite")
     annotated = [s.annotated for s in scenes]
@@ -231,28 +276,21 @@ def convert_scenes(
             "without); convert annotated and unannotated scenes into separate data sets"
         )
     semantics = all(annotated)
+    z_limits = fusion.z_limits
     zl = tuple(card["z_limits_m"]) if z_limits is None else tuple(float(v) for v in z_limits)
     if len(zl) != 2 or not zl[0] < zl[1]:
         raise ConfigError(f"z limits must be (z_min, z_max) with z_min < z_max, got {zl}")
     if ego_footprint == "card":
         ego = card["ego_vehicle"]
         ego_footprint = (float(ego["length_m"]), float(ego["width_m"]))
-    fuser_kw = dict(
-        grid_size=int(grid_size),
-        cell_size=float(cell_size),
-        discount_factor=float(discount_factor),
-        occupied_mass=float(occupied_mass),
-        free_mass=float(free_mass),
-        max_range=float(max_range),
-        ego_footprint=None if ego_footprint is None else tuple(ego_footprint),
-    )
+    fuser_kw = fusion.fuser_kwargs(ego_footprint)  # type: ignore[arg-type]
     EvidentialFuser(**fuser_kw)  # type: ignore[arg-type]  # check the options before any work
     lengths = resolve_windows(window_lengths)
     splits = assign_splits(names, split_of=split_of, fractions=fractions, seed=seed)
-    opts = _Options(float(frame_interval), (float(zl[0]), float(zl[1])), semantics, fuser_kw)
+    opts = _Options(float(fusion.frame_interval), (float(zl[0]), float(zl[1])), semantics, fuser_kw)
     params = {
         "source": source,
-        "root": str(Path(root).resolve()),
+        "root": [str(Path(r).resolve()) for r in roots],
         "scenes": names,
         "options": {**fuser_kw, "frame_interval": opts.frame_interval, "z_limits": list(zl)},
         "semantics": semantics,
@@ -295,7 +333,7 @@ def convert_scenes(
         "source": source,
         "title": card["title"],
         "version": version,
-        "root": str(root),
+        "root": str(roots[0]) if len(roots) == 1 else [str(r) for r in roots],
         "scenes": names,
         "frame_interval": opts.frame_interval,
         "class_map": dict(class_map),
@@ -314,11 +352,11 @@ def convert_scenes(
         channels=CHANNELS,
         grid_shape=EvidentialFuser(**fuser_kw).grid_shape,  # type: ignore[arg-type]
         frame_interval=opts.frame_interval,
-        cell_size=cell_size,
+        cell_size=fusion.cell_size,
         generator={
             "name": f"import:{source}",
             "params": {**fuser_kw, "skip_frames": skip_frames, "z_limits": list(zl)},
-            "sources": [str(root)],
+            "sources": [str(r) for r in roots],
         },
         semantic_available=semantics,
         overwrite=overwrite,

@@ -30,7 +30,14 @@ from pathlib import Path
 
 import numpy as np
 
-from ogm_lightning.data.sources.driving import DrivingScene, Sweep, class_codes
+from ogm_lightning.data.sources.driving import (
+    DrivingScene,
+    DrivingSource,
+    Sweep,
+    class_codes,
+    load_card,
+    register_source,
+)
 from ogm_lightning.data.sources.rigid import check_ego_rotation, check_rotation, invert, rigid
 from ogm_lightning.errors import DataError
 
@@ -243,3 +250,15 @@ def read_kitti(
             raise DataError(f"{root}: no drives named {missing}")
         drives = [p for p in drives if p.name in set(scenes)]
     return [KittiDrive(p, class_map) for p in drives]
+
+
+SOURCE = register_source(
+    DrivingSource(
+        name="kitti",
+        reader=read_kitti,
+        default_version="raw",
+        help="KITTI raw recordings (velodyne, oxts, tracklets) → evidential grids",
+        card=load_card("kitti"),
+    )
+)
+"""The ``kitti`` record of :data:`~ogm_lightning.data.sources.driving.SOURCES`."""

@@ -30,7 +30,14 @@ from typing import Any
 
 import numpy as np
 
-from ogm_lightning.data.sources.driving import DrivingScene, Sweep, class_codes
+from ogm_lightning.data.sources.driving import (
+    DrivingScene,
+    DrivingSource,
+    Sweep,
+    class_codes,
+    load_card,
+    register_source,
+)
 from ogm_lightning.data.sources.rigid import (
     check_ego_rotation,
     check_rotation,
@@ -290,3 +297,15 @@ def read_nuscenes(
         chain = f"{where['sample_data']} ({channel} chain of scene {name!r})"
         out.append(NuScenesScene(name, chain, root, sweeps, tracks, annotated))
     return out
+
+
+SOURCE = register_source(
+    DrivingSource(
+        name="nuscenes",
+        reader=read_nuscenes,
+        default_version="v1.0-mini",
+        help="nuScenes / Lyft Level 5 (JSON tables + .pcd.bin) → evidential grids",
+        card=load_card("nuscenes"),
+    )
+)
+"""The ``nuscenes`` record of :data:`~ogm_lightning.data.sources.driving.SOURCES`."""

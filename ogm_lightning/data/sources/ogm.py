@@ -24,6 +24,7 @@ from ogm_lightning.data.sources._common import (
     resolve_windows,
     write_windows,
 )
+from ogm_lightning.data.sources.driving_convert import FusionOptions
 from ogm_lightning.errors import ConfigError, DataError
 
 __all__ = ["import_ogm_arrays"]
@@ -253,8 +254,8 @@ def import_ogm_arrays(
     fractions: Mapping[str, float] | None = None,
     window_lengths: Mapping[str, int] | None = None,
     seed: int = 0,
-    frame_interval: float = 0.1,
-    cell_size: float = 1 / 3,
+    frame_interval: float = FusionOptions.frame_interval,
+    cell_size: float = FusionOptions.cell_size,
     ego_footprint: tuple[float, float] | None = DEFAULT_EGO_FOOTPRINT_M,
     overwrite: bool = False,
 ) -> Path:
@@ -271,7 +272,8 @@ def import_ogm_arrays(
             default: when every file stem ends in a split name each file feeds that split,
             otherwise :func:`assign_splits` with ``fractions`` / ``seed``.
         window_lengths: frames per window per split.
-        frame_interval, cell_size: recorded in the manifest.
+        frame_interval, cell_size: recorded in the manifest (default: those of
+            :class:`~ogm_lightning.data.sources.driving_convert.FusionOptions`).
         ego_footprint: the ego ``(length, width)`` metres of the recordings, written to the
             manifest's ``ego`` (the grids are taken as they are; nothing is painted); ``None`` when
             the grids hold no ego vehicle.

@@ -35,7 +35,14 @@ from typing import Any
 
 import numpy as np
 
-from ogm_lightning.data.sources.driving import DrivingScene, Sweep, class_codes
+from ogm_lightning.data.sources.driving import (
+    DrivingScene,
+    DrivingSource,
+    Sweep,
+    class_codes,
+    load_card,
+    register_source,
+)
 from ogm_lightning.data.sources.rigid import check_ego_rotation, check_rotation
 from ogm_lightning.errors import DataError
 
@@ -282,3 +289,15 @@ def read_waymo(
             raise DataError(f"{root}: no segments named {missing}")
         out = [s for s in out if s.name in set(scenes)]
     return out
+
+
+SOURCE = register_source(
+    DrivingSource(
+        name="waymo",
+        reader=read_waymo,
+        default_version="v2",
+        help="Waymo Open Dataset v2 (Parquet components) → evidential grids",
+        card=load_card("waymo"),
+    )
+)
+"""The ``waymo`` record of :data:`~ogm_lightning.data.sources.driving.SOURCES`."""
