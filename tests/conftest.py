@@ -81,10 +81,9 @@ def random_arrays_dataset(tmp_path_factory: pytest.TempPathFactory) -> Callable[
             "prepare",
             "arrays",
             str(root / "a.npz"),
-            "--out",
             str(out),
             "--channels",
-            "occupancy",
+            "[occupancy]",
         ]
         assert main(argv) == 0
         return out

@@ -36,8 +36,8 @@ def good(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
               "test_long": _seqs(rng, 3, 20)}  # fmt: skip
     np.savez(root / "a.npz", **arrays)
     ds = root / "ds"
-    assert main(["prepare", "arrays", str(root / "a.npz"), "--out", str(ds),
-                 "--channels", "occupancy"]) == 0  # fmt: skip
+    assert main(["prepare", "arrays", str(root / "a.npz"), str(ds),
+                 "--channels", "[occupancy]"]) == 0  # fmt: skip
     run = root / "run"
     assert main(["fit", f"--data.root={ds}", *FIT, "--trainer.max_epochs=1",
                  f"--run_dir={run}"]) == 0  # fmt: skip
@@ -144,7 +144,7 @@ def _test_ckpt(make, message, *extra):
 
 
 def _prepare(make, message, *extra):
-    return (["prepare", "arrays", "{x}", "--out", "{tmp}/new", *extra], make, message)
+    return (["prepare", "arrays", "{x}", "{tmp}/new", *extra], make, message)
 
 
 RNG = np.random.default_rng(1)
@@ -223,28 +223,28 @@ CASES = {
     ),
     # ---- importer inputs of the wrong shape, dtype or layout
     "import-missing-file": _prepare(
-        lambda g, tmp: tmp / "none.npz", "none.npz", "--channels", "occupancy"
+        lambda g, tmp: tmp / "none.npz", "none.npz", "--channels", "[occupancy]"
     ),
     "import-4d": _prepare(
         _npz(train=np.zeros((2, 10, 8, 8), np.float32)),
         "(N, T, C, H, W)",
         "--channels",
-        "occupancy",
+        "[occupancy]",
     ),  # fmt: skip
     "import-channels-last": _prepare(
-        _npz(train=np.zeros((2, 10, 8, 8, 1), np.float32)), "channels", "--channels", "occupancy"
+        _npz(train=np.zeros((2, 10, 8, 8, 1), np.float32)), "channels", "--channels", "[occupancy]"
     ),
     "import-complex-dtype": _prepare(
-        _npz(train=np.zeros((2, 10, 1, 8, 8), np.complex64)), "complex64", "--channels", "occupancy"
+        _npz(train=np.zeros((2, 10, 1, 8, 8), np.complex64)), "complex64", "--channels", "[occupancy]"
     ),
     "import-values-above-one": _prepare(
-        _npz(train=np.full((2, 10, 1, 8, 8), 3.0, np.float32)), "[0, 1]", "--channels", "occupancy"
+        _npz(train=np.full((2, 10, 1, 8, 8), 3.0, np.float32)), "[0, 1]", "--channels", "[occupancy]"
     ),
     "import-unknown-channel": _prepare(
-        _npz(train=np.zeros((2, 10, 1, 8, 8), np.float32)), "bogus", "--channels", "bogus"
+        _npz(train=np.zeros((2, 10, 1, 8, 8), np.float32)), "bogus", "--channels", "[bogus]"
     ),
     "import-over-existing": (
-        ["prepare", "arrays", "{x}", "--out", "{ds}", "--channels", "occupancy"],
+        ["prepare", "arrays", "{x}", "{ds}", "--channels", "[occupancy]"],
         _npz(train=np.zeros((2, 10, 1, 8, 8), np.float32)),
         "exists",
     ),

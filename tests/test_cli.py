@@ -16,11 +16,10 @@ def test_prepare_and_data_commands(tmp_path: Path) -> None:
     p = run_cli(
         "prepare",
         "synthetic",
-        "--out",
         str(out),
-        "--num-sequences",
+        "--cfg.num_sequences",
         "5",
-        "--seed",
+        "--cfg.seed",
         "2",
         "--workers",
         "0",
@@ -33,7 +32,7 @@ def test_prepare_and_data_commands(tmp_path: Path) -> None:
     stats = run_cli("data", "stats", str(out), cwd=tmp_path).stdout
     assert "vehicle" in stats and "pedestrian" in stats and "train" in stats
     again = run_cli(
-        "prepare", "synthetic", "--out", str(out), "--num-sequences", "5", cwd=tmp_path, check=False
+        "prepare", "synthetic", str(out), "--cfg.num_sequences", "5", cwd=tmp_path, check=False
     )
     assert (
         again.returncode == 2
@@ -153,12 +152,12 @@ def test_bad_input_gives_one_clear_message(
 
 
 def test_help_lists_every_subcommand_once(tmp_path: Path) -> None:
-    from ogm_lightning.cli import LIGHTNING_COMMANDS, project_commands
+    from ogm_lightning.cli import COMMANDS, LIGHTNING_COMMANDS
 
     text = run_cli("--help", cwd=tmp_path).stdout
     lines = text.splitlines()
     assert lines[0].startswith("usage: python -m ogm_lightning ")
-    names = [*LIGHTNING_COMMANDS, *project_commands()]
+    names = [*LIGHTNING_COMMANDS, *COMMANDS]
     assert {"fit", "validate", "test", "predict", "prepare", "data", "report"} <= set(names)
     for name in names:
         hits = [line for line in lines if line.split()[:1] == [name]]
@@ -285,8 +284,8 @@ def test_prepare_arrays_through_the_cli(tmp_path: Path) -> None:
     np.savez(tmp_path / "a.npz", train=occ[:3], test=occ[3:])
     out = tmp_path / "ds"
     p = run_cli(
-        "prepare", "arrays", str(tmp_path / "a.npz"), "--out", str(out), "--channels",
-        "occupancy", "--scale", "255", "--cell-size", "0.5", cwd=tmp_path,
+        "prepare", "arrays", str(tmp_path / "a.npz"), str(out), "--channels",
+        "[occupancy]", "--scale", "255", "--cell_size", "0.5", cwd=tmp_path,
     )  # fmt: skip
     assert f"wrote {out}" in p.stdout
     m = load_manifest(out)
@@ -295,8 +294,8 @@ def test_prepare_arrays_through_the_cli(tmp_path: Path) -> None:
         open_split(m, "train"), np.rint(occ[:3] / 255 * STORAGE_SCALE).astype(np.uint8)
     )
     assert m.cell_size == 0.5
-    bad = run_cli("prepare", "arrays", str(tmp_path / "a.npz"), "--out", str(tmp_path / "x"),
-              "--channels", "bogus", cwd=tmp_path, check=False)  # fmt: skip
+    bad = run_cli("prepare", "arrays", str(tmp_path / "a.npz"), str(tmp_path / "x"),
+              "--channels", "[bogus]", cwd=tmp_path, check=False)  # fmt: skip
     assert bad.returncode == 2 and "bogus" in bad.stderr and "Traceback" not in bad.stderr
 
 
@@ -311,8 +310,8 @@ def test_prepare_ogm_through_the_cli(tmp_path: Path) -> None:
     np.savez(tmp_path / "g_train.npz", X=masses, sources=np.array(["r"] * 6))
     out = tmp_path / "ds"
     run_cli(
-        "prepare", "ogm", str(tmp_path / "g_train.npz"), "--out", str(out), "--layout",
-        "free_occ", "--window", "3", cwd=tmp_path,
+        "prepare", "ogm", str(tmp_path / "g_train.npz"), str(out), "--layout",
+        "free_occ", "--window_lengths.train", "3", cwd=tmp_path,
     )  # fmt: skip
     m = load_manifest(out)
     assert m.grid_shape == (8, 8) and m.splits["train"].num_sequences == 2
@@ -341,8 +340,9 @@ def test_prepare_points_through_the_cli(tmp_path: Path) -> None:
         np.savez(src / f"{r}.npz", points=points, frame_index=index, poses=poses)
     out = tmp_path / "ds"
     run_cli(
-        "prepare", "points", str(src), "--out", str(out), "--grid-size", "32", "--max-range",
-        "10", "--window", "2", "--long-window", "4", "--fractions", "train=0.34,val=0.33,test=0.33",
+        "prepare", "points", str(src), str(out), "--fusion.grid_size", "32", "--fusion.max_range",
+        "10", "--window_lengths", "{train: 2, val: 2, test: 2, test_long: 4}", "--fractions",
+        "{train: 0.34, val: 0.33, test: 0.33}", "--workers", "2",
         cwd=tmp_path,
     )  # fmt: skip
     m = validate_dataset(out)
@@ -374,7 +374,7 @@ def test_report_joins_runs_through_the_cli(tmp_path: Path) -> None:
         }
         write_table(MetricTable.from_results(results), tmp_path / run_name / "tables")
     p = run_cli(
-        "report", str(tmp_path / "l1"), str(tmp_path / "ssim"), "--baseline", "l1", "--out",
+        "report", str(tmp_path / "l1"), str(tmp_path / "ssim"), "--baseline", "l1", "--out_dir",
         str(tmp_path / "cmp"), cwd=tmp_path,
     )  # fmt: skip
     change = 100 * (means["ssim"] - means["l1"]) / means["l1"]

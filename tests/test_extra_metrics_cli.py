@@ -67,7 +67,7 @@ def test_cli_test_prints_both_tables_and_report_joins_them(
     assert pngs and pngs[0].stat().st_size > 1000
     # `report` joins the extra tables as well
     rep = run_cli(
-        "report", str(runs["a"]), str(runs["b"]), "--out", str(tmp_path / "cmp"), cwd=tmp_path
+        "report", str(runs["a"]), str(runs["b"]), "--out_dir", str(tmp_path / "cmp"), cwd=tmp_path
     )
     assert "Obj. recall (%) ↑" in rep.stdout and "(baseline)" in rep.stdout
     assert (tmp_path / "cmp" / "comparison_extra.csv").is_file()

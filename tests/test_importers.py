@@ -417,24 +417,21 @@ def test_arrays_seed_and_ego_through_the_cli(tmp_path: Path) -> None:
         "arrays",
         str(tmp_path / "x.npy"),
         "--channels",
-        "occupancy",
+        "[occupancy]",
         "--scale",
         "254",
     ]
-    assert run_project_command([*base, "--out", str(tmp_path / "s"), "--seed", "5"]) == 0
+    assert run_project_command([*base, str(tmp_path / "s"), "--seed", "5"]) == 0
     api = import_arrays(
         tmp_path / "x.npy", tmp_path / "api", channels=["occupancy"], scale=254, seed=5
     )
     assert _split_indices(tmp_path / "s") == _split_indices(api)
-    assert run_project_command([*base, "--out", str(tmp_path / "n")]) == 0
+    assert run_project_command([*base, str(tmp_path / "n")]) == 0
     assert _split_indices(tmp_path / "n")["train"] == list(range(16))  # no --seed: blocks
     assert load_manifest(tmp_path / "n").ego == DEFAULT_EGO_FOOTPRINT_M
-    assert (
-        run_project_command([*base, "--out", str(tmp_path / "e"), "--ego-footprint", "3", "1.5"])
-        == 0
-    )
+    assert run_project_command([*base, str(tmp_path / "e"), "--ego_footprint", "[3, 1.5]"]) == 0
     assert load_manifest(tmp_path / "e").ego == (3.0, 1.5)
-    assert run_project_command([*base, "--out", str(tmp_path / "z"), "--no-ego"]) == 0
+    assert run_project_command([*base, str(tmp_path / "z"), "--ego_footprint", "null"]) == 0
     assert load_manifest(tmp_path / "z").ego is None
 
 
@@ -480,3 +477,51 @@ def test_importers_write_the_ego_footprint(tmp_path: Path) -> None:
             split="train",
             ego_footprint=(5.0, 0.0),
         )
+
+
+def test_point_clouds_resume_and_use_workers(tmp_path: Path, monkeypatch) -> None:
+    """The points import is the driving sources' conversion: a killed run resumes with the
+    recordings that have no part yet, and worker processes give the same data."""
+    from ogm_lightning.data.sources.points import PointCloudRecording
+
+    rng = np.random.default_rng(9)
+    src = tmp_path / "in"
+    src.mkdir()
+    for name in ("rec_a", "rec_b", "rec_c"):
+        _recording(src / f"{name}.npz", rng, 6)
+    kw = dict(
+        split_of={"rec_a": "train", "rec_b": "val", "rec_c": "test"},
+        window_lengths={"train": 3, "val": 3, "test": 3},
+        fusion=FusionOptions(grid_size=24),
+        progress=False,
+    )
+    fresh = load_manifest(import_point_clouds(src, tmp_path / "fresh", workers=0, **kw))
+    parallel = load_manifest(import_point_clouds(src, tmp_path / "par", workers=2, **kw))
+    original = PointCloudRecording.sweeps
+    calls: list[str] = []
+
+    def failing(self, indices):
+        calls.append(self.name)
+        if self.name == "rec_b":
+            raise KeyboardInterrupt  # killed while converting the second recording
+        return original(self, indices)
+
+    monkeypatch.setattr(PointCloudRecording, "sweeps", failing)
+    out = tmp_path / "ds"
+    with pytest.raises(KeyboardInterrupt):
+        import_point_clouds(src, out, workers=0, **kw)
+    assert not out.exists() and (tmp_path / ".ds.parts").is_dir()
+    calls.clear()
+    monkeypatch.setattr(
+        PointCloudRecording,
+        "sweeps",
+        lambda self, idx: (calls.append(self.name), original(self, idx))[1],
+    )
+    resumed = load_manifest(import_point_clouds(src, out, workers=0, **kw))
+    assert calls == ["rec_b", "rec_c"]  # rec_a was not fused again
+    assert not (tmp_path / ".ds.parts").exists()
+    for split in ("train", "val", "test"):
+        want = open_split(fresh, split)
+        np.testing.assert_array_equal(open_split(parallel, split), want)
+        np.testing.assert_array_equal(open_split(resumed, split), want)
+    assert resumed.extra["data_card"]["source"] == "points"

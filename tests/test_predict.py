@@ -30,8 +30,8 @@ def _prepare(root: Path, n_long: int, size: int, seed: int = 0) -> Path:
     np.savez(root / f"a{n_long}.npz", train=seqs(4, 10), val=seqs(2, 10), test=seqs(n_long, 20),
              test_long=seqs(n_long, 20))  # fmt: skip
     out = root / f"ds{n_long}"
-    assert main(["prepare", "arrays", str(root / f"a{n_long}.npz"), "--out", str(out),
-                 "--channels", "occupancy", "--scale", "255"]) == 0  # fmt: skip
+    assert main(["prepare", "arrays", str(root / f"a{n_long}.npz"), str(out),
+                 "--channels", "[occupancy]", "--scale", "255"]) == 0  # fmt: skip
     return out
 
 

@@ -127,10 +127,10 @@ def test_predictions_without_context_and_semantic(tmp_path):
 
 def test_cli_render(tiny_dataset, tmp_path, capsys):
     out = _write_predictions(tmp_path / "predictions")
-    assert main(["render", str(out), "--out", str(tmp_path / "r"), "--sequences", "0", "3"]) == 0
+    assert main(["render", str(out), "--out", str(tmp_path / "r"), "--sequences", "[0, 3]"]) == 0
     assert "wrote 4 files" in capsys.readouterr().out
     assert (
-        main(["render", str(tiny_dataset), "--out", str(tmp_path / "d"), "--sequences", "0"]) == 0
+        main(["render", str(tiny_dataset), "--out", str(tmp_path / "d"), "--sequences", "[0]"]) == 0
     )
     assert sorted(p.name for p in (tmp_path / "d").iterdir()) == [
         "test_long_seq00000.gif",

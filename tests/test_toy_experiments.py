@@ -229,7 +229,7 @@ def test_noise_to_gaussian_quick_learns(tmp_path: Path) -> None:
 
 
 def test_cli_sliding_square(tmp_path: Path) -> None:
-    run_cli("toy", "sliding-square", "--out", "o", "--quick", cwd=tmp_path)
+    run_cli("toy", "sliding-square", "o", "--quick", "true", cwd=tmp_path)
     rows = _rows(tmp_path / "o" / "sliding-square.csv")
     assert len(rows) == 2 * 28
     assert rows[5]["shift"] == "5" and rows[0]["scenario"] == "1"
@@ -238,7 +238,7 @@ def test_cli_sliding_square(tmp_path: Path) -> None:
         assert min(v) == 0.0 and max(v) == 1.0, col
     for f in ("sliding-square-scenario1.png", "sliding-square-curves2.png"):
         assert (tmp_path / "o" / f).stat().st_size > 1000
-    bad = run_cli("toy", "nope", "--out", "o", cwd=tmp_path, check=False)
+    bad = run_cli("toy", "nope", "o", cwd=tmp_path, check=False)
     assert bad.returncode == 2 and "sliding-square" in bad.stderr and "Traceback" not in bad.stderr
 
 

@@ -3,7 +3,7 @@
 Lightning subcommands (:mod:`ogm_lightning.cli.lightning_cli`): ``fit``, ``validate``, ``test``,
 ``predict``. Project subcommands (:mod:`ogm_lightning.cli.project`): ``prepare`` (write a data
 set), ``data check|stats``, ``score``, ``report``, ``render``, ``toy``, ``ablate``.
-``python -m ogm_lightning --help`` lists them all, one line each.
+``python -m ogm_lightning --help`` lists them all, one line each, without importing torch.
 
 Errors a user can cause (:class:`~ogm_lightning.errors.OGMError`) are printed as one message,
 without a traceback, and exit with status 2. Deprecation warnings that the libraries below raise
@@ -12,23 +12,11 @@ about their own code are hidden (:func:`quiet_library_deprecations`).
 
 from __future__ import annotations
 
-import argparse
 import os
 import sys
 import warnings
 
-#: the program name in usage lines and help
-PROG = "python -m ogm_lightning"
-
-
-def project_commands() -> dict[str, str]:
-    """The subcommands of :mod:`ogm_lightning.cli.project` with their one-line help, in order."""
-    from ogm_lightning.cli.project import _parser
-
-    for action in _parser()._actions:
-        if isinstance(action, argparse._SubParsersAction):
-            return {a.dest: a.help or "" for a in action._choices_actions}
-    return {}
+from ogm_lightning.cli.project import COMMANDS, PROG
 
 
 #: one-line help of the Lightning subcommands
@@ -42,7 +30,7 @@ LIGHTNING_COMMANDS = {
 
 def overview() -> str:
     """The top-level help: usage, then every subcommand with one line."""
-    commands = {**LIGHTNING_COMMANDS, **project_commands()}
+    commands = {**LIGHTNING_COMMANDS, **COMMANDS}
     width = max(map(len, commands)) + 2
     lines = [
         f"usage: {PROG} [-h] <subcommand> ...",
@@ -95,7 +83,7 @@ def main(argv: list[str] | None = None) -> int:
         if not argv or argv[0] in ("-h", "--help"):
             print(overview(), file=sys.stdout if argv else sys.stderr)
             return 0 if argv else 2
-        if argv[0] in project_commands():
+        if argv[0] in COMMANDS:
             from ogm_lightning.cli.project import run_project_command
 
             return run_project_command(argv)

@@ -1,4 +1,4 @@
-"""The ablation runner: ``python -m ogm_lightning ablate configs/ablation/NAME.yaml [--print]``.
+"""The ablation runner: ``python -m ogm_lightning ablate configs/ablation/NAME.yaml [--print_only true]``.
 
 An ablation file lists runs, or a grid of them, over the same CLI the user runs by hand::
 
@@ -39,9 +39,9 @@ sequences, % change against ``baseline``) into ``<out>/comparison.{csv,md}`` and
 the same table as ``python -m ogm_lightning report <out>/A <out>/B ... --names A B ...
 --baseline NAME``.
 
-``--print`` prints one line per unfinished run, ``fit ... && test ... && touch <marker>``
+``--print_only true`` prints one line per unfinished run, ``fit ... && test ... && touch <marker>``
 (shell-quoted), for a cluster (e.g. line ``$SLURM_ARRAY_TASK_ID`` of the file in an array job);
-``--only NAME ...`` runs a subset.
+``--only '[NAME, ...]'`` runs a subset.
 """
 
 from __future__ import annotations
@@ -62,7 +62,7 @@ from ogm_lightning.cli.ablation_file import (
     load_ablation,
 )
 
-__all__ = ["code_version", "main", "print_commands", "run_ablation", "write_provenance"]
+__all__ = ["ablate", "code_version", "print_commands", "run_ablation", "write_provenance"]
 
 PROVENANCE = "provenance.json"
 RESOLVED_CONFIG = "config.yaml"
@@ -197,15 +197,25 @@ def print_commands(ablation: Ablation, *, only: Sequence[str] | None = None) -> 
     return lines
 
 
-def main(
-    config: str | Path,
+def ablate(
+    path: str | Path,
     *,
     print_only: bool = False,
     only: Sequence[str] | None = None,
     out: str | Path | None = None,
 ) -> int:
-    """The ``ablate`` subcommand; returns the exit status."""
-    ablation = load_ablation(config, out=out)
+    """Run the runs of an ablation file that are not finished, then print its table.
+
+    Args:
+        path: the ablation YAML (``configs/ablation/*.yaml``).
+        print_only: only print the commands of the unfinished runs, one shell line each.
+        only: run only these runs (by name).
+        out: output directory (default: the file's ``out``).
+
+    Returns:
+        The exit status, 0.
+    """
+    ablation = load_ablation(path, out=out)
     if print_only:
         for line in print_commands(ablation, only=only):
             print(line)

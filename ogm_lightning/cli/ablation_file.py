@@ -118,12 +118,9 @@ class Ablation:
             "ogm_lightning",
             "report",
             *[str(self.run_dir(r)) for r in self.runs],
-            "--names",
-            *[r.name for r in self.runs],
-            "--baseline",
-            self.baseline,
-            "--out",
-            str(self.out),
+            f"--names={json.dumps([r.name for r in self.runs])}",
+            f"--baseline={self.baseline}",
+            f"--out_dir={self.out}",
         ]
 
     def status(self, run: AblationRun) -> str:

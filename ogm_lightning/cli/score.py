@@ -18,12 +18,12 @@ What is scored, and how it matches ``test``:
 
 The tables are those of ``test`` (:func:`ogm_lightning.report.build_tables`): ``metrics.csv`` /
 ``.md``, ``metrics_extra.*`` and ``curves.csv``, written to ``--out`` (default: the ``tables``
-directory next to ``PRED_DIR``, where ``test`` writes them).
+directory next to ``PRED_DIR``, where ``test`` writes them). The command's options are
+generated from :func:`score` and the :func:`score_predictions` options it forwards.
 """
 
 from __future__ import annotations
 
-import argparse
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -39,7 +39,7 @@ from ogm_lightning.metrics import build_metric_collection
 from ogm_lightning.metrics.objects import DYNAMIC_CLASSES, OCCUPIED_CLASS
 from ogm_lightning.metrics.registry import check_metric_names, metric_names
 
-__all__ = ["add_score_parser", "main", "score_predictions"]
+__all__ = ["score", "score_predictions"]
 
 DEFAULT_HORIZONS: tuple[int, ...] = (5, 15)
 """``test``'s default horizons (``model.test_horizons``); those beyond the stored horizon are
@@ -195,44 +195,27 @@ def _semantics(
     return torch.stack(parts, dim=2)
 
 
-def add_score_parser(sub: argparse._SubParsersAction) -> None:
-    """The ``score`` subcommand's arguments."""
-    sc = sub.add_parser(
-        "score", help="every registered metric from a predictions directory (no model needed)"
-    )
-    sc.add_argument("pred_dir", help="a predict output, <run_dir>/predictions")
-    sc.add_argument("--metrics", nargs="+", default=None, help="registry names (default: all)")
-    sc.add_argument(
-        "--horizons", type=int, nargs="+", default=None, help="default 5 15 (up to the stored)"
-    )
-    sc.add_argument("--out", default=None, help="table directory (default: <PRED_DIR>/../tables)")
-    sc.add_argument("--data", default=None, help="source data set (default: the manifest's)")
-    sc.add_argument("--name", default=None, help="the model row's label")
-    sc.add_argument("--no-baseline", action="store_true", help="do not score Persistence")
-    sc.add_argument(
-        "--ap-thresholds", type=int, default=DEFAULT_AP_THRESHOLDS, help="AP bins (test's 100)"
-    )
+def score(pred_dir: str | Path, *, out: str | Path | None = None, **options: Any) -> int:
+    """Score a predictions directory: compute, print and write the tables of ``test``.
 
+    Args:
+        pred_dir: a ``predict`` output (``<run_dir>/predictions``).
+        out: table directory (default: ``tables`` next to ``pred_dir``).
+        **options: :func:`score_predictions` options (``metrics``, ``horizons``, ``baseline``,
+            ``data_root``, ``ap_thresholds``, ``batch_size``, ``name``).
 
-def main(args: argparse.Namespace) -> int:
-    """Run ``score``: compute, print and write the tables; returns the exit status."""
+    Returns:
+        The exit status, 0.
+    """
     from ogm_lightning.report import build_tables, print_table, write_curves, write_table
     from ogm_lightning.report.skill import add_skill_rows
 
-    results = score_predictions(
-        args.pred_dir,
-        metrics=args.metrics,
-        horizons=args.horizons,
-        baseline=not args.no_baseline,
-        data_root=args.data,
-        ap_thresholds=args.ap_thresholds,
-        name=args.name,
-    )
+    results = score_predictions(pred_dir, **options)
     # the model row is the first, Persistence (when scored) the second: a skill row as in test
     model = next(iter(results))
     table = add_skill_rows(build_tables(results), model, "persistence")
-    out = Path(args.out) if args.out is not None else Path(args.pred_dir).resolve().parent / "tables"
-    paths = [*write_table(table, out), write_curves(results, out)]
+    dest = Path(out) if out is not None else Path(pred_dir).resolve().parent / "tables"
+    paths = [*write_table(table, dest), write_curves(results, dest)]
     print_table(table)
     print(f"tables written to {', '.join(str(p) for p in paths)}")
     return 0

@@ -123,7 +123,7 @@ class DatasetWriter:
         self.out_dir = Path(out_dir)
         if self.out_dir.exists() and not overwrite:
             raise DataError(
-                f"{self.out_dir}: already exists; choose another --out or pass overwrite"
+                f"{self.out_dir}: already exists; choose another out_dir or pass overwrite"
             )
         self.channels = tuple(channels)
         self.grid_shape = (int(grid_shape[0]), int(grid_shape[1]))

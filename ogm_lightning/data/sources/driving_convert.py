@@ -267,7 +267,7 @@ def convert_scenes(
     if dup:
         raise DataError(f"{where}: scene names must be unique; repeated: {dup}")
     if out.exists() and not overwrite:
-        raise DataError(f"{out}: already exists; choose another --out or pass overwrite")
+        raise DataError(f"{out}: already exists; choose another out_dir or pass overwrite")
     annotated = [s.annotated for s in scenes]
     if any(annotated) and not all(annotated):
         missing = [s.where for s in scenes if not s.annotated]
