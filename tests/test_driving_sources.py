@@ -23,8 +23,7 @@ from make_waymo import make_waymo  # noqa: E402
 from ogm_lightning.channels import CHANNEL_INDEX, STORAGE_SCALE  # noqa: E402
 from ogm_lightning.data.dempster_shafer import PEDESTRIAN, STATIC, VEHICLE  # noqa: E402
 from ogm_lightning.data.format import load_manifest, open_split  # noqa: E402
-from ogm_lightning.data.sources import import_driving  # noqa: E402
-from ogm_lightning.data.sources.drive_import import READERS  # noqa: E402
+from ogm_lightning.data.sources import SOURCES, FusionOptions, import_driving  # noqa: E402
 from ogm_lightning.data.sources.driving import (  # noqa: E402
     frame_segments,
     label_points,
@@ -52,7 +51,8 @@ def roots(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
 
 def _scenes(source: str, root: Path):
     cm = resolve_class_map(load_card(source))
-    return READERS[source](root, cm, None, "v1.0-mini")
+    src = SOURCES[source]
+    return src.read(root, class_map=cm, scenes=None, version=src.default_version)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -147,7 +147,7 @@ def test_class_maps_cover_the_formats_and_name_unknowns(tmp_path: Path) -> None:
     feather.write_feather(
         t.set_column(t.column_names.index("category"), "category", cats), str(ann)
     )
-    with pytest.raises(DataError, match="HOVERBOARD.*--map"):
+    with pytest.raises(DataError, match="HOVERBOARD.*extra_classes"):
         import_driving(
             "av2", root, tmp_path / "o", workers=0, progress=False, fractions={"train": 1.0}
         )
@@ -225,7 +225,7 @@ def test_converted_grids_put_classes_and_the_wall_in_place(
         tmp_path / "ds",
         split_of={n: "train" for n in scenes},
         window_lengths={"train": 16},
-        grid_size=size,
+        fusion=FusionOptions(grid_size=size),
         workers=0,
         progress=False,
     )
@@ -276,7 +276,7 @@ def test_ground_and_canopy_returns_are_removed(roots: dict[str, Path], tmp_path:
     kw = dict(
         split_of={"scene-0001": "train", "scene-0002": "val"},
         window_lengths={"train": 16, "val": 16},
-        grid_size=96,
+        fusion=FusionOptions(grid_size=96),
         workers=0,
         progress=False,
     )
@@ -286,7 +286,10 @@ def test_ground_and_canopy_returns_are_removed(roots: dict[str, Path], tmp_path:
     off = open_split(
         load_manifest(
             import_driving(
-                "nuscenes", roots["nuscenes"], tmp_path / "off", z_limits=(-9.0, 9.0), **kw
+                "nuscenes",
+                roots["nuscenes"],
+                tmp_path / "off",
+                **{**kw, "fusion": FusionOptions(grid_size=96, z_limits=(-9.0, 9.0))},
             )
         ),
         "train",
@@ -303,7 +306,7 @@ def test_without_annotations_semantics_are_absent(tmp_path: Path) -> None:
         tmp_path / "o",
         fractions={"train": 1.0},
         window_lengths={"train": 6},
-        grid_size=32,
+        fusion=FusionOptions(grid_size=32),
         workers=0,
         progress=False,
     )
@@ -321,7 +324,7 @@ def test_resumes_where_it_stopped(
     kw = dict(
         split_of={"scene-0001": "train", "scene-0002": "val"},
         window_lengths={"train": 8, "val": 8},
-        grid_size=32,
+        fusion=FusionOptions(grid_size=32),
         workers=0,
         progress=False,
     )
@@ -358,7 +361,7 @@ def test_worker_processes_give_the_same_data(roots: dict[str, Path], tmp_path: P
     kw = dict(
         split_of={"scene-0001": "train", "scene-0002": "val"},
         window_lengths={"train": 8, "val": 8},
-        grid_size=32,
+        fusion=FusionOptions(grid_size=32),
         progress=False,
     )
     a = import_driving("nuscenes", roots["nuscenes"], tmp_path / "a", workers=0, **kw)
@@ -420,23 +423,23 @@ def test_bad_nuscenes_input_gives_one_message(
     change: str, message: str, tmp_path: Path, capsys
 ) -> None:
     root = _bad_nuscenes(tmp_path, change)
-    pick = ["--scenes", "scene-0003"] if change == "quaternion" else []
+    pick = ["--scenes", "[scene-0003]"] if change == "quaternion" else []
     rc, err = _cli(
         [
             "prepare",
             "nuscenes",
             str(root),
-            *pick,
-            "--out",
             str(tmp_path / "o"),
-            "--no-progress",
+            *pick,
+            "--progress",
+            "false",
             "--workers",
             "0",
             "--fractions",
-            "train=1",
-            "--grid-size",
+            "{train: 1}",
+            "--fusion.grid_size",
             "16",
-            "--window",
+            "--window_lengths.train",
             "2",
         ],
         capsys,
@@ -451,14 +454,15 @@ def test_bad_nuscenes_input_gives_one_message(
 
 def test_bad_input_of_the_other_sources(tmp_path: Path, capsys) -> None:
     base = [
-        "--no-progress",
+        "--progress",
+        "false",
         "--workers",
         "0",
         "--fractions",
-        "train=1",
-        "--grid-size",
+        "{train: 1}",
+        "--fusion.grid_size",
         "16",
-        "--window",
+        "--window_lengths.train",
         "2",
     ]
     # av2: an empty log; poses in millimetres
@@ -466,14 +470,14 @@ def test_bad_input_of_the_other_sources(tmp_path: Path, capsys) -> None:
     log = next((root / "train").iterdir())
     for f in (log / "sensors" / "lidar").iterdir():
         f.unlink()
-    rc, err = _cli(["prepare", "av2", str(root), "--out", str(tmp_path / "o1"), *base], capsys)
+    rc, err = _cli(["prepare", "av2", str(root), str(tmp_path / "o1"), *base], capsys)
     assert rc == 2 and "empty log" in err and str(log) in err
     root = make_av2(tmp_path / "mm", logs=1, sweeps=3, translation_scale=1000.0)
-    rc, err = _cli(["prepare", "av2", str(root), "--out", str(tmp_path / "o2"), *base], capsys)
+    rc, err = _cli(["prepare", "av2", str(root), str(tmp_path / "o2"), *base], capsys)
     assert rc == 2 and "m/s" in err and "metres" in err
     # waymo: a left-handed extrinsic; a missing component
     root = make_waymo(tmp_path / "wl", segments=1, frames=3, left_handed=True)
-    rc, err = _cli(["prepare", "waymo", str(root), "--out", str(tmp_path / "o3"), *base], capsys)
+    rc, err = _cli(["prepare", "waymo", str(root), str(tmp_path / "o3"), *base], capsys)
     assert rc == 2 and "left-handed" in err and "lidar_calibration" in err
     root = make_waymo(tmp_path / "wm", segments=1, frames=3)
     (
@@ -482,20 +486,20 @@ def test_bad_input_of_the_other_sources(tmp_path: Path, capsys) -> None:
         / "vehicle_pose"
         / next((root / "training" / "vehicle_pose").iterdir()).name
     ).unlink()
-    rc, err = _cli(["prepare", "waymo", str(root), "--out", str(tmp_path / "o4"), *base], capsys)
+    rc, err = _cli(["prepare", "waymo", str(root), str(tmp_path / "o4"), *base], capsys)
     assert rc == 2 and "vehicle_pose" in err and "missing component file" in err
     # kitti: truncated .bin; timestamps out of order
     root = make_kitti(tmp_path / "k", drives=1, sweeps=4)
     drive = next((root / "2011_09_26").glob("*_sync"))
     (drive / "velodyne_points" / "data" / "0000000002.bin").write_bytes(b"\x00" * 10)
-    rc, err = _cli(["prepare", "kitti", str(root), "--out", str(tmp_path / "o5"), *base], capsys)
+    rc, err = _cli(["prepare", "kitti", str(root), str(tmp_path / "o5"), *base], capsys)
     assert rc == 2 and "0000000002.bin" in err and "corrupt" in err
     root = make_kitti(tmp_path / "k2", drives=1, sweeps=4)
     ts = next((root / "2011_09_26").glob("*_sync")) / "velodyne_points" / "timestamps.txt"
     lines = ts.read_text().splitlines()
     lines[1], lines[2] = lines[2], lines[1]
     ts.write_text("\n".join(lines) + "\n")
-    rc, err = _cli(["prepare", "kitti", str(root), "--out", str(tmp_path / "o6"), *base], capsys)
+    rc, err = _cli(["prepare", "kitti", str(root), str(tmp_path / "o6"), *base], capsys)
     assert rc == 2 and "timestamps out of order" in err and "timestamps.txt" in err
 
 
@@ -534,19 +538,17 @@ def test_cli_convert_check_and_train(source: str, tmp_path: Path, capsys) -> Non
                 "prepare",
                 source,
                 str(root),
-                "--out",
                 str(out),
-                "--grid-size",
+                "--fusion.grid_size",
                 "32",
-                "--window",
-                "10",
-                "--long-window",
-                "20",
+                "--window_lengths",
+                "{train: 10, val: 10, test: 10, test_long: 20}",
                 "--fractions",
-                "train=1,val=1,test_long=1",
+                "{train: 1, val: 1, test_long: 1}",
                 "--workers",
                 "0",
-                "--no-progress",
+                "--progress",
+                "false",
             ]
         )
         == 0
@@ -577,17 +579,17 @@ def test_cli_convert_and_check(roots: dict[str, Path], tmp_path: Path, capsys) -
             "prepare",
             source,
             str(roots[source]),
-            "--out",
             str(out),
-            "--grid-size",
+            "--fusion.grid_size",
             "32",
-            "--window",
+            "--window_lengths.train",
             "4",
             "--fractions",
-            "train=1",
+            "{train: 1}",
             "--workers",
             "0",
-            "--no-progress",
+            "--progress",
+            "false",
         ]
         assert main(argv) == 0, capsys.readouterr().err
         assert main(["data", "check", str(out)]) == 0

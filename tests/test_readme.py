@@ -98,11 +98,11 @@ def test_every_head_preset_the_readme_names_exists() -> None:
 
 
 def test_every_subcommand_is_in_the_commands_table() -> None:
-    from ogm_lightning.cli import LIGHTNING_COMMANDS, project_commands
+    from ogm_lightning.cli import COMMANDS, LIGHTNING_COMMANDS
 
     section = README.split("## Commands", 1)[1].split("\n## ", 1)[0]
     listed = set(re.findall(r"^\| `(\w+)", section, flags=re.M))
-    assert set(LIGHTNING_COMMANDS) | set(project_commands()) <= listed
+    assert set(LIGHTNING_COMMANDS) | set(COMMANDS) <= listed
 
 
 @pytest.mark.parametrize("command", _fit_commands())

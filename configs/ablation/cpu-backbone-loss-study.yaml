@@ -6,7 +6,7 @@
 # predrnnpp rows are that study's warp_l1 and warp_ssim runs, trained again here.
 #
 #   python -m ogm_lightning ablate configs/ablation/cpu-backbone-loss-study.yaml          # run + table
-#   python -m ogm_lightning ablate configs/ablation/cpu-backbone-loss-study.yaml --print  # commands only
+#   python -m ogm_lightning ablate configs/ablation/cpu-backbone-loss-study.yaml --print_only true  # commands only
 #
 # Every run is tested 5 -> 5 and 5 -> 15 on its last.ckpt; the table reports mean ± std over test
 # sequences (with Persistence beside each run) and the change against predrnnpp_l1 in per cent.

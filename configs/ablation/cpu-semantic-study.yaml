@@ -3,7 +3,7 @@
 # multi-task network); separate occupancy and semantic heads; separate heads + class balance.
 #
 #   python -m ogm_lightning ablate configs/ablation/cpu-semantic-study.yaml          # run + table
-#   python -m ogm_lightning ablate configs/ablation/cpu-semantic-study.yaml --print  # commands only
+#   python -m ogm_lightning ablate configs/ablation/cpu-semantic-study.yaml --print_only true  # commands only
 #
 # CPU-sized: the default model of configs/default.yaml, batch 8, 16 batches per epoch, 20 epochs
 # (wall times of the committed run: docs/results/cpu_studies.md). The table compares every head

@@ -2,7 +2,7 @@
 # only, trained with L1, SSIM (11x11 window), Sinkhorn (blur 0.01) and Sinkhorn + L1 (blur 0.01).
 #
 #   python -m ogm_lightning ablate configs/ablation/cpu-toy-loss-study.yaml          # run + table
-#   python -m ogm_lightning ablate configs/ablation/cpu-toy-loss-study.yaml --print  # commands only
+#   python -m ogm_lightning ablate configs/ablation/cpu-toy-loss-study.yaml --print_only true  # commands only
 #
 # CPU-sized, not the study's GPU preset: the default model of configs/default.yaml (PredRNN++,
 # 2 layers of 16, 3x3 filters, patch 4), batch 8, 16 batches per epoch (the study's toy epochs

@@ -2,7 +2,7 @@
 # (docs/results/default_search.md).
 #
 #   python -m ogm_lightning ablate configs/ablation/default-search.yaml          # run + table
-#   python -m ogm_lightning ablate configs/ablation/default-search.yaml --print  # commands only
+#   python -m ogm_lightning ablate configs/ablation/default-search.yaml --print_only true  # commands only
 #
 # Every run is configs/default.yaml with one or two factors changed, shortened to 8 epochs of 16
 # batches of 8 (128 optimiser steps instead of the default's 15 x 38 = 570) so that six runs fit a
