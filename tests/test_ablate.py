@@ -110,14 +110,18 @@ def test_two_tiny_runs_resume_skip_and_table(tiny_dataset: Path, tmp_path: Path)
             ],
         },
     )
-    # --print: one line per run, fit && test && marker
+    # --print_only: one line per run, fit && test && marker
     lines = (
-        run_cli("ablate", str(f), "--print_only", "true", cwd=tmp_path, timeout=600).stdout.strip().splitlines()
+        run_cli("ablate", str(f), "--print_only", "true", cwd=tmp_path, timeout=600)
+        .stdout.strip()
+        .splitlines()
     )
     assert len(lines) == 2 and all(" fit " in ln and " test " in ln for ln in lines)
     assert f"--run_dir={out / 'l2'}" in lines[1] and DONE_MARKER in lines[1]
     only = (
-        run_cli("ablate", str(f), "--print_only", "true", "--only", "[l2]", cwd=tmp_path, timeout=600)
+        run_cli(
+            "ablate", str(f), "--print_only", "true", "--only", "[l2]", cwd=tmp_path, timeout=600
+        )
         .stdout.strip()
         .splitlines()
     )
@@ -130,7 +134,9 @@ def test_two_tiny_runs_resume_skip_and_table(tiny_dataset: Path, tmp_path: Path)
     last = out / "l2" / "checkpoints" / "last.ckpt"
     assert torch.load(last, map_location="cpu", weights_only=False)["global_step"] == 3
     assert abl.status(l2) == "interrupted"
-    resumed = run_cli("ablate", str(f), "--print_only", "true", cwd=tmp_path, timeout=600).stdout.splitlines()[1]
+    resumed = run_cli(
+        "ablate", str(f), "--print_only", "true", cwd=tmp_path, timeout=600
+    ).stdout.splitlines()[1]
     assert f"--ckpt_path={last}" in resumed.split(" && ")[0]
 
     p = run_cli("ablate", str(f), cwd=tmp_path, timeout=600)
@@ -183,7 +189,10 @@ def test_two_tiny_runs_resume_skip_and_table(tiny_dataset: Path, tmp_path: Path)
     commands = [ln for ln in again.stdout.splitlines() if ln.startswith("+ ")]
     assert len(commands) == 1 and " report " in commands[0], commands
     assert "baseline" in again.stdout
-    assert run_cli("ablate", str(f), "--print_only", "true", cwd=tmp_path, timeout=600).stdout.strip() == ""
+    assert (
+        run_cli("ablate", str(f), "--print_only", "true", cwd=tmp_path, timeout=600).stdout.strip()
+        == ""
+    )
 
 
 SHIPPED = {

@@ -235,10 +235,16 @@ CASES = {
         _npz(train=np.zeros((2, 10, 8, 8, 1), np.float32)), "channels", "--channels", "[occupancy]"
     ),
     "import-complex-dtype": _prepare(
-        _npz(train=np.zeros((2, 10, 1, 8, 8), np.complex64)), "complex64", "--channels", "[occupancy]"
+        _npz(train=np.zeros((2, 10, 1, 8, 8), np.complex64)),
+        "complex64",
+        "--channels",
+        "[occupancy]",
     ),
     "import-values-above-one": _prepare(
-        _npz(train=np.full((2, 10, 1, 8, 8), 3.0, np.float32)), "[0, 1]", "--channels", "[occupancy]"
+        _npz(train=np.full((2, 10, 1, 8, 8), 3.0, np.float32)),
+        "[0, 1]",
+        "--channels",
+        "[occupancy]",
     ),
     "import-unknown-channel": _prepare(
         _npz(train=np.zeros((2, 10, 1, 8, 8), np.float32)), "bogus", "--channels", "[bogus]"

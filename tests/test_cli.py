@@ -384,3 +384,72 @@ def test_report_joins_runs_through_the_cli(tmp_path: Path) -> None:
     assert float(rows[1]["is_change_pct"]) == pytest.approx(change, abs=1e-3)
     missing = run_cli("report", str(tmp_path / "nope"), cwd=tmp_path, check=False)
     assert missing.returncode == 2 and "Traceback" not in missing.stderr
+
+
+# --- startup: what each command imports ---------------------------------------------------------
+
+_IMPORTS = """
+import json, sys
+from ogm_lightning.cli import main
+try:
+    rc = main(sys.argv[1:])
+except SystemExit as e:
+    rc = e.code
+heavy = ("torch", "lightning", "pytorch_lightning", "torchmetrics", "scipy.signal")
+print(json.dumps({"rc": rc, "loaded": [m for m in heavy if m in sys.modules]}), file=sys.stderr)
+"""
+
+
+def _loaded(tmp_path: Path, *argv: str) -> list[str]:
+    import subprocess
+
+    p = subprocess.run(
+        [sys.executable, "-c", _IMPORTS, *argv], cwd=tmp_path, capture_output=True, text=True
+    )
+    report = json.loads(p.stderr.strip().splitlines()[-1])
+    assert report["rc"] == 0, (argv, p.stderr[-2000:])
+    return report["loaded"]
+
+
+def test_help_and_data_commands_start_without_the_training_stack(tmp_path: Path) -> None:
+    """``--help``, ``prepare``, ``data`` and ``render`` import no torch, Lightning, torchmetrics or
+    scipy.signal (read from ``sys.modules`` of a fresh interpreter)."""
+    import numpy as np
+
+    for argv in (["--help"], ["prepare", "--help"], ["prepare", "points", "--help"],
+                 ["prepare", "nuscenes", "--help"], ["data", "--help"]):  # fmt: skip
+        assert _loaded(tmp_path, *argv) == [], argv
+    np.savez(tmp_path / "a.npz", train=np.zeros((2, 4, 1, 8, 8), np.float32))
+    ds = str(tmp_path / "ds")
+    commands = (
+        ["prepare", "arrays", str(tmp_path / "a.npz"), ds, "--channels", "[occupancy]"],
+        ["data", "check", ds],
+        ["data", "stats", ds],
+        ["render", ds, "--sequences", "[0]"],
+    )
+    for argv in commands:  # none of them needs torch either
+        assert _loaded(tmp_path, *argv) == [], argv
+
+
+def test_prepare_synthetic_print_config_replays_the_data_set(tmp_path: Path) -> None:
+    import numpy as np
+
+    from ogm_lightning.data.format import load_manifest, open_split
+
+    tiny = ["--cfg.num_sequences", "4", "--cfg.train", "2", "--cfg.val", "1", "--cfg.test", "1",
+            "--cfg.test_long", "1", "--cfg.grid_size", "32", "--cfg.seed", "7", "--workers", "0",
+            "--progress", "false"]  # fmt: skip
+    config = run_cli("prepare", "synthetic", "a", *tiny, "--print_config", cwd=tmp_path).stdout
+    assert "seed: 7" in config and "out_dir: a" in config
+    (tmp_path / "a.yaml").write_text(config)
+    run_cli("prepare", "synthetic", "--config", "a.yaml", cwd=tmp_path)
+    run_cli("prepare", "synthetic", "--config", "a.yaml", "b", cwd=tmp_path)  # same, elsewhere
+    a, b = load_manifest(tmp_path / "a"), load_manifest(tmp_path / "b")
+    assert set(a.splits) == set(b.splits) == {"train", "val", "test", "test_long"}
+    for split in a.splits:
+        np.testing.assert_array_equal(open_split(a, split), open_split(b, split))
+    other = run_cli("prepare", "synthetic", "--config", "a.yaml", "c", "--cfg.seed", "8",
+                    cwd=tmp_path)  # fmt: skip
+    assert "wrote" in other.stdout
+    c = load_manifest(tmp_path / "c")
+    assert not np.array_equal(open_split(a, "train"), open_split(c, "train"))

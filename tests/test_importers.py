@@ -441,8 +441,11 @@ def test_importers_write_the_ego_footprint(tmp_path: Path) -> None:
     src.mkdir()
     _recording(src / "rec_a.npz", rng, 10)
     out = import_point_clouds(
-        src, tmp_path / "p", split_of={"rec_a": "train"}, fusion=FusionOptions(grid_size=32),
-        ego_footprint=(3.0, 1.4)
+        src,
+        tmp_path / "p",
+        split_of={"rec_a": "train"},
+        fusion=FusionOptions(grid_size=32),
+        ego_footprint=(3.0, 1.4),
     )
     m = load_manifest(out)
     assert m.ego == (3.0, 1.4)
@@ -452,8 +455,11 @@ def test_importers_write_the_ego_footprint(tmp_path: Path) -> None:
     veh = open_split(m, "train")[0, :, CHANNEL_INDEX["vehicle"]]
     assert (veh[:, rows[0] : rows[-1] + 1, cols[0] : cols[-1] + 1] == STORAGE_SCALE).all()
     none = import_point_clouds(
-        src, tmp_path / "p0", split_of={"rec_a": "train"}, fusion=FusionOptions(grid_size=32),
-        ego_footprint=None
+        src,
+        tmp_path / "p0",
+        split_of={"rec_a": "train"},
+        fusion=FusionOptions(grid_size=32),
+        ego_footprint=None,
     )
     assert load_manifest(none).ego is None
     np.save(

@@ -179,3 +179,12 @@ def test_no_import_cycles_at_import_time() -> None:
         if v not in index:
             visit(v)
     assert not cycles, cycles
+
+
+def test_no_argparse_outside_cli() -> None:
+    """Command lines are declared in ``cli/`` only (jsonargparse, from the library signatures)."""
+    for path in sorted(PKG.rglob("*.py")):
+        if path.relative_to(PKG).parts[0] == "cli":
+            continue
+        for mod in _imports(path):
+            assert mod != "argparse" and not mod.startswith("argparse."), f"{path} imports {mod}"

@@ -18,7 +18,6 @@ import warnings
 
 from ogm_lightning.cli.project import COMMANDS, PROG
 
-
 #: one-line help of the Lightning subcommands
 LIGHTNING_COMMANDS = {
     "fit": "train a model; checkpoints, media and W&B run in --run_dir",

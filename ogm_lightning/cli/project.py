@@ -24,7 +24,7 @@ from typing import TYPE_CHECKING, Any
 from ogm_lightning.errors import unknown_name
 
 if TYPE_CHECKING:
-    from jsonargparse import ArgumentParser, Namespace
+    from jsonargparse import ArgumentParser
 
 __all__ = ["COMMANDS", "data_check", "data_stats", "run_project_command"]
 
@@ -135,7 +135,8 @@ def data_check(root: str, *, header_only: bool = False) -> str:
         )
     m = validate_dataset(root, deep=not header_only)
     sizes = ", ".join(
-        f"{k}: {v.num_sequences} sequences × {v.sequence_length} frames" for k, v in m.splits.items()
+        f"{k}: {v.num_sequences} sequences × {v.sequence_length} frames"
+        for k, v in m.splits.items()
     )
     return f"OK {Path(root)}: {sizes}; channels {', '.join(m.channels)}"
 

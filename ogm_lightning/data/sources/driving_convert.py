@@ -46,7 +46,7 @@ from ogm_lightning.data.sources.driving import (
 from ogm_lightning.data.sources.rigid import se2_of
 from ogm_lightning.errors import ConfigError, DataError
 
-__all__ = ["FusionOptions", "convert_scenes", "fuse_sweep"]
+__all__ = ["DEFAULT_FUSION", "FusionOptions", "convert_scenes", "fuse_sweep"]
 
 
 @dataclass(frozen=True)
@@ -85,6 +85,10 @@ class FusionOptions:
             max_range=float(self.max_range),
             ego_footprint=None if ego_footprint is None else tuple(ego_footprint),
         )
+
+
+DEFAULT_FUSION = FusionOptions()
+"""The defaults of :class:`FusionOptions` (the importers' default argument)."""
 
 
 # --------------------------------------------------------------------------------------------
@@ -221,7 +225,7 @@ def convert_scenes(
     window_lengths: Mapping[str, int] | None = None,
     skip_frames: int = 0,
     seed: int = 0,
-    fusion: FusionOptions = FusionOptions(),
+    fusion: FusionOptions = DEFAULT_FUSION,
     ego_footprint: tuple[float, float] | None | Literal["card"] = "card",
     workers: int | None = None,
     progress: bool = True,

@@ -19,7 +19,11 @@ from ogm_lightning.channels import DEFAULT_EGO_FOOTPRINT_M
 from ogm_lightning.data.dempster_shafer import STATIC, label_codes
 from ogm_lightning.data.sources._common import expand_sources, open_npz
 from ogm_lightning.data.sources.driving import DrivingScene, Sweep
-from ogm_lightning.data.sources.driving_convert import FusionOptions, convert_scenes
+from ogm_lightning.data.sources.driving_convert import (
+    DEFAULT_FUSION,
+    FusionOptions,
+    convert_scenes,
+)
 from ogm_lightning.errors import DataError
 
 __all__ = [
@@ -225,7 +229,7 @@ def import_point_clouds(
     sources: str | os.PathLike | Sequence[str | os.PathLike],
     out_dir: str | os.PathLike,
     *,
-    fusion: FusionOptions = FusionOptions(),
+    fusion: FusionOptions = DEFAULT_FUSION,
     split_of: Mapping[str, str] | None = None,
     **options: Any,
 ) -> Path:
