@@ -115,3 +115,40 @@ def test_every_fit_command_of_the_readme_parses(command: str) -> None:
         main([*shlex.split(command)[3:], "--print_config"])
     assert done.value.code == 0, out.getvalue()[-2000:]
     assert "model:" in out.getvalue()
+
+
+def _project_commands() -> list[str]:
+    """The README's and docs/data.md's project commands (prepare, data, report, ...) of their bash
+    blocks, without a shell redirection; those that read a config file are left out."""
+    from ogm_lightning.cli import COMMANDS
+
+    found = []
+    for text in (README, (REPO / "docs" / "data.md").read_text()):
+        for block in re.findall(r"```bash\n(.*?)\n```", text, flags=re.S):
+            for line in block.replace("\\\n", " ").splitlines():
+                line = line.split("  #", 1)[0].split(" > ", 1)[0].strip()
+                if line.startswith(PROG) and "--config" not in line:
+                    if shlex.split(line)[3:4] and shlex.split(line)[3] in COMMANDS:
+                        found.append(line)
+    return found
+
+
+def test_the_docs_show_project_commands() -> None:
+    assert {shlex.split(c)[3] for c in _project_commands()} >= {"prepare", "data", "report"}
+
+
+@pytest.mark.parametrize("command", _project_commands())
+def test_every_project_command_of_the_docs_parses(command: str) -> None:
+    """`--print_config` parses the command's options through the real CLI (lists stay lists)."""
+    import yaml
+
+    from ogm_lightning.cli import main
+
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out), pytest.raises(SystemExit) as done:
+        main([*shlex.split(command)[3:], "--print_config"])
+    assert done.value.code == 0, out.getvalue()[-2000:]
+    config = yaml.safe_load(out.getvalue())
+    for key in ("paths", "sources", "channels", "run_dirs", "names"):
+        value = config.get(key)
+        assert not (isinstance(value, str) and value.startswith("[")), (key, value)

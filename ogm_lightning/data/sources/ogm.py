@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import os
 import re
-from collections.abc import Callable, Iterable, Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -244,7 +244,7 @@ def _split_from_stem(stem: str) -> str | None:
 
 
 def import_ogm_arrays(
-    paths: str | os.PathLike | Iterable[str | os.PathLike],
+    paths: Sequence[str | os.PathLike] | str | os.PathLike,
     out_dir: str | os.PathLike,
     *,
     key: str | None = None,

@@ -226,7 +226,7 @@ def read_point_cloud_recordings(
 
 
 def import_point_clouds(
-    sources: str | os.PathLike | Sequence[str | os.PathLike],
+    sources: Sequence[str | os.PathLike] | str | os.PathLike,
     out_dir: str | os.PathLike,
     *,
     fusion: FusionOptions = DEFAULT_FUSION,
