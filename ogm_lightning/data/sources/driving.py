@@ -22,7 +22,7 @@ Ground and height filter
 A return is kept when ``z_min <= z - z_lidar <= z_max`` (metres, ego frame, ``z_lidar`` the LiDAR
 origin's height): below ``z_min`` it is ground, above ``z_max`` overhanging (canopies, bridges,
 gantries). Each source ships defaults for its LiDAR mount (``z_limits_m`` in its class-map file,
-shown in ``docs/data.md``); ``z_limits`` overrides them.
+shown in ``docs/data.md``); ``FusionOptions.z_limits`` overrides them.
 
 Labels
 ------

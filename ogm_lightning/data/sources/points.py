@@ -233,10 +233,9 @@ def import_point_clouds(
     split_of: Mapping[str, str] | None = None,
     **options: Any,
 ) -> Path:
-    """Fuse point-cloud recordings (``.npz``, :mod:`ogm_lightning.data.sources`) into an
-    evidential 7-channel data set.
+    """Fuse LiDAR point-cloud recordings (.npz) into an evidential 7-channel data set.
 
-    Each recording is fused frame by frame with :class:`~ogm_lightning.data.dempster_shafer.EvidentialFuser`
+    The format is in :mod:`ogm_lightning.data.sources`. Each recording is fused frame by frame with :class:`~ogm_lightning.data.dempster_shafer.EvidentialFuser`
     (rays from the ego origin to every point mark free space, the point's cell is occupied; the
     previous grid is carried by the ego poses, discounted and combined by Dempster's rule) and cut
     into windows, in worker processes and resumably (:func:`convert_scenes`). Without ``labels``
