@@ -61,10 +61,9 @@ import os
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import torch
 
 from ogm_lightning.channels import (
     CHANNELS,
@@ -81,6 +80,9 @@ from ogm_lightning.data.geometry import (
     to_parent,
 )
 from ogm_lightning.errors import ConfigError, DataError
+
+if TYPE_CHECKING:  # torch is imported where a tensor is made: the data commands start without it
+    import torch
 
 FORMAT_VERSION = 3
 SPLITS: tuple[str, ...] = ("train", "val", "test", "test_long")
@@ -162,6 +164,8 @@ class Manifest:
         ``None`` when the data hold no ego vehicle. The object metrics' ``ego_mask`` option."""
         if self.ego is None:
             return None
+        import torch
+
         box = rectangle_mask(*self.ego, grid_size=self.grid_shape, cell_size=self.cell_size)
         return torch.from_numpy(np.ascontiguousarray(box))
 
