@@ -11,7 +11,12 @@
 * The blur / object-disappearance / calibration diagnostics (registry table ``"extra"``,
   occupancy only): :class:`ObjectRecall`, :class:`ObjectPrecision`, :class:`BlurShare`,
   :class:`CertainEntropy`, :class:`SoftIoU`, :class:`CalibrationError`.
-* :mod:`.functional`: the per-grid functions (exact vectorised L1 distance transform, IS, AP, ...).
+* The occupancy-flow metrics of the Waymo occupancy and flow challenge (registry table
+  ``"occupancy_flow"``, :mod:`.occupancy_flow`): :class:`OccupancyAUC`, :class:`PooledSoftIoU`,
+  :class:`FlowEPE`, :class:`FlowGroundedAUC`, :class:`FlowGroundedSoftIoU`, pooled per step over
+  every cell; :class:`OccupancyFlowMetrics` computes the table.
+* :mod:`.functional`: the per-grid functions (exact vectorised L1 distance transform, IS, AP, ...)
+  and the occupancy-flow functional forms (:mod:`.functional_flow`).
 
 Category thresholds ``(low, high)``: free ``p < low``, unknown ``low <= p < high``, occupied
 ``p >= high``; default the study's ``(1/3, 2/3)``, the public code's ``(0.20, 0.85)`` is
@@ -33,6 +38,14 @@ from ogm_lightning.metrics.functional import (
     l1_distance_transform,
     mse,
 )
+from ogm_lightning.metrics.functional_flow import (
+    flow_epe,
+    flow_grounded_auc,
+    flow_grounded_soft_iou,
+    flow_origins,
+    occupancy_auc,
+    pooled_soft_iou,
+)
 from ogm_lightning.metrics.functional_objects import kept_objects
 from ogm_lightning.metrics.grid_metrics import (
     MSE,
@@ -48,6 +61,15 @@ from ogm_lightning.metrics.objects import (
     OCCUPIED_CLASS,
     ObjectRecall,
 )
+from ogm_lightning.metrics.occupancy_flow import (
+    FLOW_INPUTS,
+    FlowEPE,
+    FlowGroundedAUC,
+    FlowGroundedSoftIoU,
+    OccupancyAUC,
+    OccupancyFlowMetrics,
+    PooledSoftIoU,
+)
 from ogm_lightning.metrics.registry import (
     METRIC_TABLES,
     METRICS,
@@ -62,6 +84,7 @@ from ogm_lightning.metrics.soft_iou import SoftIoU
 __all__ = [
     "DEFAULT_THRESHOLDS",
     "DYNAMIC_CLASSES",
+    "FLOW_INPUTS",
     "METRICS",
     "METRIC_TABLES",
     "MSE",
@@ -72,18 +95,28 @@ __all__ = [
     "BlurShare",
     "CalibrationError",
     "CertainEntropy",
+    "FlowEPE",
+    "FlowGroundedAUC",
+    "FlowGroundedSoftIoU",
     "ImageSimilarity",
     "KernelOptions",
     "MetricInfo",
     "OGMMetricCollection",
     "ObjectPrecision",
     "ObjectRecall",
+    "OccupancyAUC",
+    "OccupancyFlowMetrics",
+    "PooledSoftIoU",
     "SequenceStatMetric",
     "SoftIoU",
     "accuracy",
     "average_precision_exact",
     "build_metric_collection",
     "categorize",
+    "flow_epe",
+    "flow_grounded_auc",
+    "flow_grounded_soft_iou",
+    "flow_origins",
     "image_similarity",
     "kept_objects",
     "l1_distance_transform",
@@ -91,5 +124,7 @@ __all__ = [
     "metric_info",
     "metric_names",
     "mse",
+    "occupancy_auc",
+    "pooled_soft_iou",
     "register_metric",
 ]

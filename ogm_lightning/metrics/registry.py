@@ -4,7 +4,11 @@ loggers need to know about a metric lives in its :class:`MetricInfo`.
 Adding a metric touches this file only: write its per-grid kernel (:mod:`._stats`) and its single
 metric class (:mod:`.grid_metrics`), then add a :class:`MetricInfo` to :data:`METRICS` (or call
 :func:`register_metric`). ``table`` says which default table shows it: ``"study"`` (the study's
-MSE / IS / AP / Accuracy table) or ``"extra"`` (further diagnostics, a second table).
+MSE / IS / AP / Accuracy table), ``"extra"`` (further diagnostics, a second table) or
+``"occupancy_flow"`` (the Waymo occupancy-flow metrics, pooled per step: they have a
+``step_kernel`` instead of a per-grid ``kernel``, are computed by
+:class:`~ogm_lightning.metrics.occupancy_flow.OccupancyFlowMetrics` and skipped by the grid
+collection; ``needs`` names the inputs they need beyond the occupancy pair).
 """
 
 from __future__ import annotations
@@ -52,6 +56,19 @@ from ogm_lightning.metrics.objects import (
     ObjectRecallStats,
     object_options,
 )
+from ogm_lightning.metrics.occupancy_flow import (
+    FLOW_INPUTS,
+    AUCKernel,
+    EPEKernel,
+    FlowEPE,
+    FlowGroundedAUC,
+    FlowGroundedSoftIoU,
+    FlowOptions,
+    OccupancyAUC,
+    PooledSoftIoU,
+    SoftIoUKernel,
+    StepKernel,
+)
 from ogm_lightning.metrics.soft_iou import SoftIoU, SoftIoUStats, TargetMode, soft_iou_options
 
 __all__ = [
@@ -65,7 +82,7 @@ __all__ = [
     "register_metric",
 ]
 
-METRIC_TABLES: tuple[str, ...] = ("study", "extra")
+METRIC_TABLES: tuple[str, ...] = ("study", "extra", "occupancy_flow")
 """The default tables a metric can belong to."""
 
 SEMANTIC_POSITIVE_THRESHOLD = 0.5
@@ -111,6 +128,9 @@ class KernelOptions:
 KernelFactory = Callable[[KernelOptions, str], StatKernel]
 """``(options, channel name) -> StatKernel`` (the channel matters for AP's positive threshold)."""
 
+StepKernelFactory = Callable[[FlowOptions], StepKernel]
+"""``(options) -> StepKernel`` of an occupancy-flow metric (per-step sums over all cells)."""
+
 
 @dataclass(frozen=True)
 class MetricInfo:
@@ -118,8 +138,11 @@ class MetricInfo:
 
     Attributes:
         name: result key (``"mse"``), as in ``{(h, channel, name): stats}``.
-        metric_class: the single torchmetrics ``Metric`` (``update(preds, target)`` on grids).
-        kernel: builds the per-grid statistics the collection sums (:class:`KernelFactory`).
+        metric_class: the single torchmetrics ``Metric`` (``update(preds, target)`` on grids; an
+            occupancy-flow metric's ``update`` takes the inputs of its functional form).
+        kernel: builds the per-grid statistics the collection sums (:class:`KernelFactory`);
+            ``None`` for a metric that is not a sum of per-grid statistics (the occupancy-flow
+            table): the grid collection skips it.
         higher_is_better: direction (tables colour changes, plots put an arrow by it).
         header: column label without the arrow, with the display scale (``"MSE (×10⁻²)"``).
         scale: factor applied to the value for display (100 shows MSE in 10⁻² units).
@@ -133,11 +156,17 @@ class MetricInfo:
         check_options: checks the :class:`KernelOptions` fields this metric reads and returns
             them normalised (raising :class:`~ogm_lightning.errors.ConfigError`); ``None`` for a
             metric that reads only the collection's own arguments.
+        needs: inputs beyond the occupancy pair, among
+            :data:`~ogm_lightning.metrics.occupancy_flow.FLOW_INPUTS` (``"pred_flow"``: the
+            model's flow, ``"true_flow"``: the data's, ``"observed"``: the data's observed mask);
+            a collection built for a run that lacks one leaves the metric out.
+        step_kernel: builds the per-step statistics of an occupancy-flow metric
+            (:class:`StepKernelFactory`), ``None`` for the others.
     """
 
     name: str
     metric_class: type[Metric]
-    kernel: KernelFactory
+    kernel: KernelFactory | None
     higher_is_better: bool
     header: str
     scale: float = 1.0
@@ -147,10 +176,13 @@ class MetricInfo:
     channels: tuple[str, ...] | None = None
     show_n: bool = False
     check_options: Callable[[KernelOptions], dict[str, Any]] | None = None
+    needs: tuple[str, ...] = ()
+    step_kernel: StepKernelFactory | None = None
 
     def applies_to(self, channel: str) -> bool:
-        """Whether the collection computes this metric for ``channel``."""
-        return self.channels is None or channel in self.channels
+        """Whether the grid collection computes this metric for ``channel`` (never for a metric
+        without a per-grid kernel)."""
+        return self.kernel is not None and (self.channels is None or channel in self.channels)
 
     @property
     def label(self) -> str:
@@ -178,7 +210,9 @@ def register_metric(info: MetricInfo) -> MetricInfo:
     """Add ``info`` to :data:`METRICS` (after the others in display order); returns it.
 
     Raises:
-        ConfigError: a name already registered or an unknown ``table``.
+        ConfigError: a name already registered, an unknown ``table`` or ``needs``, or an entry
+            without the kernel its table is computed from (``step_kernel`` for
+            ``"occupancy_flow"``, ``kernel`` for the others).
     """
     if info.name in METRICS:
         raise ConfigError(f"metric {info.name!r} is already registered")
@@ -186,6 +220,13 @@ def register_metric(info: MetricInfo) -> MetricInfo:
         raise ConfigError(
             f"metric {info.name!r}: table must be one of {METRIC_TABLES}, got {info.table!r}"
         )
+    bad = [n for n in info.needs if n not in FLOW_INPUTS]
+    if bad:
+        raise ConfigError(f"metric {info.name!r}: needs {bad} unknown; valid: {FLOW_INPUTS}")
+    pooled = info.table == "occupancy_flow"
+    if (info.step_kernel is None) if pooled else (info.kernel is None):
+        what = "a step_kernel" if pooled else "a kernel"
+        raise ConfigError(f"metric {info.name!r} of table {info.table!r} needs {what}")
     METRICS[info.name] = info
     return info
 
@@ -332,6 +373,121 @@ for _info in (
         table="extra",
         channels=_OCC,
         check_options=ece_options,
+    ),
+):
+    register_metric(_info)
+
+
+# The occupancy-flow metrics of the Waymo Open Dataset challenge (occupancy channel), pooled
+# over every cell per future step: their own table, computed by OccupancyFlowMetrics.
+_OBS, _FLOW, _EPE = ("observed",), ("pred_flow",), ("pred_flow", "true_flow")
+for _info in (
+    MetricInfo(
+        name="occupancy_auc",
+        metric_class=OccupancyAUC,
+        kernel=None,
+        higher_is_better=True,
+        header="AUC",
+        long_name="Occupancy AUC",
+        table="occupancy_flow",
+        channels=_OCC,
+        step_kernel=lambda o: AUCKernel(o, "all"),
+    ),
+    MetricInfo(
+        name="occupancy_auc_observed",
+        metric_class=OccupancyAUC,
+        kernel=None,
+        higher_is_better=True,
+        header="AUC obs.",
+        long_name="Occupancy AUC, observed objects",
+        table="occupancy_flow",
+        channels=_OCC,
+        needs=_OBS,
+        step_kernel=lambda o: AUCKernel(o, "observed"),
+    ),
+    MetricInfo(
+        name="occupancy_auc_occluded",
+        metric_class=OccupancyAUC,
+        kernel=None,
+        higher_is_better=True,
+        header="AUC occ.",
+        long_name="Occupancy AUC, occluded objects",
+        table="occupancy_flow",
+        channels=_OCC,
+        needs=_OBS,
+        step_kernel=lambda o: AUCKernel(o, "occluded"),
+    ),
+    MetricInfo(
+        name="pooled_soft_iou",
+        metric_class=PooledSoftIoU,
+        kernel=None,
+        higher_is_better=True,
+        header="Soft-IoU",
+        long_name="Soft-IoU (pooled per step)",
+        table="occupancy_flow",
+        channels=_OCC,
+        step_kernel=lambda o: SoftIoUKernel(o, "all"),
+    ),
+    MetricInfo(
+        name="pooled_soft_iou_observed",
+        metric_class=PooledSoftIoU,
+        kernel=None,
+        higher_is_better=True,
+        header="Soft-IoU obs.",
+        long_name="Soft-IoU, observed objects",
+        table="occupancy_flow",
+        channels=_OCC,
+        needs=_OBS,
+        step_kernel=lambda o: SoftIoUKernel(o, "observed"),
+    ),
+    MetricInfo(
+        name="pooled_soft_iou_occluded",
+        metric_class=PooledSoftIoU,
+        kernel=None,
+        higher_is_better=True,
+        header="Soft-IoU occ.",
+        long_name="Soft-IoU, occluded objects",
+        table="occupancy_flow",
+        channels=_OCC,
+        needs=_OBS,
+        step_kernel=lambda o: SoftIoUKernel(o, "occluded"),
+    ),
+    MetricInfo(
+        name="flow_epe",
+        metric_class=FlowEPE,
+        kernel=None,
+        higher_is_better=False,
+        header="EPE (cells)",
+        digits=2,
+        long_name="Flow end-point error",
+        table="occupancy_flow",
+        channels=_OCC,
+        needs=_EPE,
+        step_kernel=EPEKernel,
+    ),
+    MetricInfo(
+        name="flow_grounded_auc",
+        metric_class=FlowGroundedAUC,
+        kernel=None,
+        higher_is_better=True,
+        header="Flow-grounded AUC",
+        long_name="Flow-grounded occupancy AUC",
+        table="occupancy_flow",
+        channels=_OCC,
+        needs=_FLOW,
+        step_kernel=lambda o: AUCKernel(o, grounded=True),
+    ),
+    MetricInfo(
+        name="flow_grounded_soft_iou",
+        metric_class=FlowGroundedSoftIoU,
+        kernel=None,
+        higher_is_better=True,
+        header="Flow-grounded Soft-IoU",
+        long_name="Flow-grounded soft-IoU",
+        table="occupancy_flow",
+        channels=_OCC,
+        needs=_FLOW,
+        step_kernel=lambda o: SoftIoUKernel(o, grounded=True),
     ),
 ):
     register_metric(_info)

@@ -1,0 +1,427 @@
+"""Functional forms of the occupancy-flow metrics (Waymo Open Dataset occupancy and flow
+challenge): occupancy AUC, pooled soft-IoU, flow end-point error and the flow-grounded AUC and
+soft-IoU, with their observed / occluded restrictions.
+
+Shapes: occupancy ``(B, T, H, W)`` in [0, 1] (``T`` future steps), flow ``(B, T, 2, H, W)`` in
+cells, channel 0 the column (x) and channel 1 the row (y) component of the **backward** flow: the
+content of cell ``(y, x)`` at step ``t`` came from ``(y + flow_y, x + flow_x)`` at step ``t - 1``.
+(The warp output mode's flow moves content forward, ``out[y, x] = frames[y - f_y, x - f_x]``: its
+backward flow is its negation.)
+
+Pooling: every metric is computed per step ``t`` over every cell of the batch, a step counts only
+when its ground truth holds a positive cell (``target > positive_above``; the flow-grounded ones
+also need a positive cell in the origin, the EPE a cell of non-zero true flow), and the value is
+the mean over the counted steps (NaN when none counts).
+
+The AUC is the area under the precision-recall curve at ``n_thresholds`` thresholds (100:
+``-eps, 1/99, ..., 98/99, 1 + eps``; a cell is predicted positive at threshold ``u`` when its
+score exceeds ``u``), summed with the Davis-Goadrich interpolation of
+``tf.keras.metrics.AUC(curve="PR", summation_method="interpolation")``; ground-truth cells are
+positive when ``target > positive_above`` (Keras casts the labels to bool: ``positive_above=0``).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Literal
+
+import torch
+from torch import Tensor
+
+from ogm_lightning.errors import ConfigError, ShapeError
+from ogm_lightning.metrics._checks import check_pair
+
+__all__ = [
+    "AUC_THRESHOLDS",
+    "Group",
+    "auc_histograms",
+    "check_flow",
+    "check_group",
+    "flow_epe",
+    "flow_epe_sums",
+    "flow_grounded_auc",
+    "flow_grounded_occupancy",
+    "flow_grounded_soft_iou",
+    "flow_origins",
+    "interpolated_pr_auc",
+    "mean_over_steps",
+    "occupancy_auc",
+    "pooled_soft_iou",
+    "restrict_target",
+    "soft_iou_sums",
+    "warp_origin",
+]
+
+AUC_THRESHOLDS = 100
+"""Thresholds of the occupancy AUC (the benchmark's ``num_thresholds``)."""
+
+Group = Literal["all", "observed", "occluded"]
+GROUPS: tuple[str, ...] = ("all", "observed", "occluded")
+
+
+def check_group(name: str, group: str) -> str:
+    """``group`` if one of :data:`GROUPS`, else a ConfigError naming ``name``."""
+    if group not in GROUPS:
+        raise ConfigError(f"{name}: group must be one of {GROUPS}; got {group!r}")
+    return group
+
+
+def check_occupancy(
+    name: str, preds: Tensor, target: Tensor, *, validate: bool = True
+) -> tuple[Tensor, Tensor]:
+    """A ``(B, T, H, W)`` pair in [0, 1] as floating tensors (ShapeError otherwise; ``validate``:
+    also check the values, one device sync)."""
+    preds, target = check_pair(name, preds, target, min_ndim=4, validate_values=validate)
+    if preds.ndim != 4:
+        raise ShapeError(
+            f"{name}: occupancy must be (B, T, H, W) future steps; got {tuple(preds.shape)}"
+        )
+    return preds, target
+
+
+def check_flow(
+    name: str, field: str, flow: Tensor, occupancy_shape: torch.Size, *, validate: bool = True
+) -> Tensor:
+    """A finite flow ``(B, T, 2, H, W)`` matching ``occupancy_shape`` ``(B, T, H, W)``
+    (``validate``: also check that every value is finite)."""
+    b, t, h, w = occupancy_shape
+    if not isinstance(flow, Tensor) or tuple(flow.shape) != (b, t, 2, h, w):
+        shape = tuple(flow.shape) if isinstance(flow, Tensor) else type(flow).__name__
+        raise ShapeError(
+            f"{name}: {field} must be (B, T, 2, H, W) = {(b, t, 2, h, w)}; got {shape}"
+        )
+    flow = flow if flow.dtype in (torch.float32, torch.float64) else flow.float()
+    bad = int((~torch.isfinite(flow)).sum()) if validate else 0
+    if bad:
+        raise ShapeError(f"{name}: {bad} of {flow.numel()} values of {field} are NaN or infinite")
+    return flow
+
+
+def check_observed(name: str, observed: Tensor | None, shape: torch.Size) -> Tensor:
+    """The observed mask as bool ``(B, T, H, W)`` (ShapeError when missing or of another shape)."""
+    if not isinstance(observed, Tensor) or observed.shape != shape:
+        got = tuple(observed.shape) if isinstance(observed, Tensor) else observed
+        raise ShapeError(
+            f"{name}: the observed / occluded restriction needs the observed mask of shape "
+            f"(B, T, H, W) = {tuple(shape)}; got {got}"
+        )
+    return observed.bool()
+
+
+def restrict_target(target: Tensor, observed: Tensor | None, group: Group) -> Tensor:
+    """The ground truth of one object group: ``target`` on the cells of ``observed`` objects
+    (``"observed"``), on the others (``"occluded"``), or unchanged (``"all"``); zero elsewhere.
+
+    Args:
+        target: ``(B, T, H, W)`` ground-truth occupancy in [0, 1].
+        observed: ``(B, T, H, W)`` bool, the cell belongs to an object visible at the last
+            context frame (needed unless ``group == "all"``).
+    """
+    if group == "all":
+        return target
+    keep = observed if group == "observed" else ~observed  # type: ignore[operator]
+    return torch.where(keep, target, torch.zeros_like(target))
+
+
+def auc_histograms(preds: Tensor, positive: Tensor, n_thresholds: int = AUC_THRESHOLDS) -> Tensor:
+    """Per-step histograms of the scores of negative and positive cells over the AUC buckets.
+
+    Bucket ``j`` holds scores in ``(j / (n - 1), (j + 1) / (n - 1)]`` (bucket 0 also holds 0), so
+    the cells predicted positive at threshold ``i`` are those of buckets ``>= i``.
+
+    Args:
+        preds: ``(B, T, H, W)`` scores in [0, 1].
+        positive: ``(B, T, H, W)`` bool ground truth.
+
+    Returns:
+        ``(T, 2, n_thresholds)`` float64 counts: ``[:, 0]`` negatives, ``[:, 1]`` positives,
+        pooled over the batch and the cells.
+    """
+    t = preds.shape[1]
+    n = int(n_thresholds)
+    bucket = (torch.ceil(preds * (n - 1)) - 1).clamp_(0, n - 1).to(torch.int64)
+    step = torch.arange(t, device=preds.device).view(1, t, 1, 1)
+    index = (step * 2 + positive.to(torch.int64)) * n + bucket
+    counts = torch.bincount(index.reshape(-1), minlength=t * 2 * n)
+    return counts.to(torch.float64).reshape(t, 2, n)
+
+
+def interpolated_pr_auc(hist: Tensor) -> Tensor:
+    """Area under the precision-recall curve from :func:`auc_histograms` ``(..., 2, n)``.
+
+    Between consecutive thresholds the true positives ``TP`` and the predicted positives
+    ``P = TP + FP`` vary linearly, so precision ``TP / P`` is integrated in closed form over
+    recall: ``slope * (dTP + intercept * log(P_A / P_B)) / positives`` per interval, with
+    ``slope = dTP / dP`` and ``intercept = TP_B - slope * P_B`` (the Keras interpolation); an
+    interval without predicted positives adds 0.
+
+    Returns:
+        ``(...)`` float64, NaN where there is no positive cell.
+    """
+    neg, pos = hist[..., 0, :].double(), hist[..., 1, :].double()
+    tp = pos.flip(-1).cumsum(-1).flip(-1)
+    fp = neg.flip(-1).cumsum(-1).flip(-1)
+    positives = tp[..., :1]
+    p = tp + fp
+    d_tp = tp[..., :-1] - tp[..., 1:]
+    d_p = p[..., :-1] - p[..., 1:]
+    zero = torch.zeros_like(d_tp)
+    slope = torch.where(d_p > 0, d_tp / d_p.clamp_min(1e-300), zero)
+    intercept = tp[..., 1:] - slope * p[..., 1:]
+    both = (p[..., :-1] > 0) & (p[..., 1:] > 0)
+    ratio = torch.where(both, p[..., :-1] / p[..., 1:].clamp_min(1e-300), torch.ones_like(d_p))
+    area = slope * (d_tp + intercept * torch.log(ratio))
+    auc = (area / positives.clamp_min(1)).sum(-1)
+    return torch.where(positives[..., 0] > 0, auc, torch.full_like(auc, math.nan))
+
+
+def soft_iou_sums(preds: Tensor, target: Tensor) -> Tensor:
+    """``(T, 3)`` float64 ``[sum p g, sum p, sum g]`` per step over the batch and the cells."""
+    p, g = preds.double(), target.double()
+    dims = (0, 2, 3)
+    return torch.stack(((p * g).sum(dims), p.sum(dims), g.sum(dims)), dim=-1)
+
+
+def flow_epe_sums(pred_flow: Tensor, true_flow: Tensor) -> Tensor:
+    """``(T, 2)`` float64 ``[sum of |pred - true|_2 over cells with non-zero true flow, number of
+    such cells]`` per step over the batch (flows ``(B, T, 2, H, W)`` in cells)."""
+    moving = (true_flow != 0).any(dim=2)
+    err = torch.linalg.vector_norm((pred_flow - true_flow).double(), dim=2)
+    err = torch.where(moving, err, torch.zeros_like(err))
+    return torch.stack((err.sum((0, 2, 3)), moving.sum((0, 2, 3)).double()), dim=-1)
+
+
+def warp_origin(origin: Tensor, flow: Tensor) -> Tensor:
+    """``origin`` sampled along the backward ``flow``: ``out[b, t, y, x] =
+    origin[b, t, y + flow_y, x + flow_x]``, bilinear between the four surrounding cells, 0 outside
+    the grid (integer flows move every value exactly).
+
+    Args:
+        origin: ``(B, T, H, W)``; step ``t`` is the occupancy the flow of step ``t`` starts from.
+        flow: ``(B, T, 2, H, W)`` backward flow in cells, ``(x, y)``.
+
+    Returns:
+        ``(B, T, H, W)`` in the dtype of ``origin``.
+    """
+    b, t, h, w = origin.shape
+    dtype = torch.promote_types(flow.dtype, torch.float32)
+    ys = torch.arange(h, device=flow.device, dtype=dtype).view(h, 1)
+    xs = torch.arange(w, device=flow.device, dtype=dtype).view(1, w)
+    # beyond one cell outside the grid every corner is outside: clamp before the integer cast
+    sx = (xs + flow[:, :, 0].to(dtype)).clamp(-2.0, w + 1.0)
+    sy = (ys + flow[:, :, 1].to(dtype)).clamp(-2.0, h + 1.0)
+    x0, y0 = sx.floor(), sy.floor()
+    fx, fy = sx - x0, sy - y0
+    x0, y0 = x0.to(torch.int64), y0.to(torch.int64)
+    flat = origin.reshape(b * t, h * w)
+    out = torch.zeros(b, t, h, w, dtype=origin.dtype, device=origin.device)
+    for dy, dx in ((0, 0), (0, 1), (1, 0), (1, 1)):
+        yy, xx = y0 + dy, x0 + dx
+        weight = (fy if dy else 1 - fy) * (fx if dx else 1 - fx)
+        inside = (yy >= 0) & (yy < h) & (xx >= 0) & (xx < w)
+        index = (yy.clamp(0, h - 1) * w + xx.clamp(0, w - 1)).reshape(b * t, h * w)
+        value = flat.gather(1, index).reshape(b, t, h, w)
+        out += torch.where(inside, value * weight.to(origin.dtype), torch.zeros_like(value))
+    return out
+
+
+def flow_origins(last_context: Tensor, target: Tensor) -> Tensor:
+    """The true occupancy each step's flow starts from: the last context frame for step 0, the
+    true occupancy of step ``t - 1`` after.
+
+    Args:
+        last_context: ``(B, H, W)`` true occupancy of the last observed frame.
+        target: ``(B, T, H, W)`` true future occupancy.
+
+    Returns:
+        ``(B, T, H, W)``.
+    """
+    if last_context.shape != target.shape[:1] + target.shape[2:]:
+        raise ShapeError(
+            f"flow_origins: last_context must be (B, H, W) = "
+            f"{tuple(target.shape[:1] + target.shape[2:])}; got {tuple(last_context.shape)}"
+        )
+    return torch.cat((last_context[:, None].to(target.dtype), target[:, :-1]), dim=1)
+
+
+def flow_grounded_occupancy(pred_occ: Tensor, pred_flow: Tensor, true_origin_occ: Tensor) -> Tensor:
+    """``pred_occ * warp_origin(true_origin_occ, pred_flow)``: occupancy that both the predicted
+    occupancy and the predicted flow (applied to the true origin) put there, ``(B, T, H, W)``."""
+    return pred_occ * warp_origin(true_origin_occ, pred_flow).clamp(0.0, 1.0)
+
+
+def mean_over_steps(values: Tensor) -> Tensor:
+    """Mean of the finite per-step values ``(..., T)`` (the counted steps); NaN where none."""
+    ok = torch.isfinite(values)
+    total = torch.where(ok, values, torch.zeros_like(values)).sum(-1)
+    n = ok.sum(-1)
+    return torch.where(n > 0, total / n.clamp_min(1), torch.full_like(total, math.nan))
+
+
+def _auc_steps(preds: Tensor, target: Tensor, positive_above: float, n_thresholds: int) -> Tensor:
+    return interpolated_pr_auc(auc_histograms(preds, target > positive_above, n_thresholds))
+
+
+def _iou_steps(preds: Tensor, target: Tensor, positive_above: float) -> Tensor:
+    s = soft_iou_sums(preds, target)
+    iou = s[:, 0] / (s[:, 1] + s[:, 2] - s[:, 0]).clamp_min(1e-300)
+    counted = (target > positive_above).any(dim=(0, 2, 3))
+    return torch.where(counted, iou, torch.full_like(iou, math.nan))
+
+
+def _check_auc_thresholds(name: str, n_thresholds: int) -> int:
+    if isinstance(n_thresholds, bool) or not isinstance(n_thresholds, int) or n_thresholds < 3:
+        raise ConfigError(f"{name}: n_thresholds must be an int >= 3; got {n_thresholds!r}")
+    return n_thresholds
+
+
+def _check_above(name: str, positive_above: float) -> float:
+    v = float(positive_above)
+    if not (math.isfinite(v) and 0.0 <= v < 1.0):
+        raise ConfigError(f"{name}: positive_above must lie in [0, 1); got {positive_above!r}")
+    return v
+
+
+def occupancy_auc(
+    preds: Tensor,
+    target: Tensor,
+    *,
+    observed: Tensor | None = None,
+    group: Group = "all",
+    positive_above: float = 0.0,
+    n_thresholds: int = AUC_THRESHOLDS,
+    per_step: bool = False,
+) -> Tensor:
+    """Occupancy AUC: interpolated PR-AUC per step, pooled over the batch, mean over the steps
+    whose (restricted) ground truth has a positive cell; higher is better.
+
+    Args:
+        preds, target: ``(B, T, H, W)`` predicted / true occupancy in [0, 1].
+        observed: ``(B, T, H, W)`` bool mask of observed objects (for ``group`` other than
+            ``"all"``): the ground truth is restricted to ``observed`` (``"observed"``) or to the
+            rest (``"occluded"``) cells, the prediction is scored on every cell.
+        positive_above: a ground-truth cell is positive when it exceeds this (0: any non-zero).
+        n_thresholds: thresholds of the curve (100).
+        per_step: return the ``(T,)`` per-step values (NaN where not counted) instead.
+
+    Returns:
+        float64 scalar (NaN when no step counts), or ``(T,)``.
+    """
+    name = "occupancy_auc"
+    preds, target = check_occupancy(name, preds, target)
+    check_group(name, group)
+    if group != "all":
+        observed = check_observed(name, observed, preds.shape)
+    above = _check_above(name, positive_above)
+    n = _check_auc_thresholds(name, n_thresholds)
+    steps = _auc_steps(preds, restrict_target(target, observed, group), above, n)
+    return steps if per_step else mean_over_steps(steps)
+
+
+def pooled_soft_iou(
+    preds: Tensor,
+    target: Tensor,
+    *,
+    observed: Tensor | None = None,
+    group: Group = "all",
+    positive_above: float = 0.0,
+    per_step: bool = False,
+) -> Tensor:
+    """Soft-IoU ``sum p g / (sum p + sum g - sum p g)`` per step over every cell of the batch,
+    mean over the steps whose (restricted) ground truth has a positive cell; higher is better.
+    Arguments as :func:`occupancy_auc` (``g`` is the soft ground truth, restricted to the group).
+    """
+    name = "pooled_soft_iou"
+    preds, target = check_occupancy(name, preds, target)
+    check_group(name, group)
+    if group != "all":
+        observed = check_observed(name, observed, preds.shape)
+    above = _check_above(name, positive_above)
+    steps = _iou_steps(preds, restrict_target(target, observed, group), above)
+    return steps if per_step else mean_over_steps(steps)
+
+
+def flow_epe(pred_flow: Tensor, true_flow: Tensor, *, per_step: bool = False) -> Tensor:
+    """End-point error: mean ``|pred - true|_2`` (cells) over the cells with non-zero true flow,
+    pooled over the batch per step, mean over the steps that have such a cell; lower is better.
+
+    Args:
+        pred_flow, true_flow: ``(B, T, 2, H, W)`` backward flows in cells.
+        per_step: return the ``(T,)`` per-step values (NaN where no cell moves) instead.
+    """
+    name = "flow_epe"
+    if not isinstance(true_flow, Tensor) or true_flow.ndim != 5 or true_flow.shape[2] != 2:
+        got = tuple(true_flow.shape) if isinstance(true_flow, Tensor) else type(true_flow).__name__
+        raise ShapeError(f"{name}: true_flow must be (B, T, 2, H, W); got {got}")
+    shape = true_flow.shape[:2] + true_flow.shape[3:]
+    true_flow = check_flow(name, "true_flow", true_flow, shape)
+    pred_flow = check_flow(name, "pred_flow", pred_flow, shape)
+    s = flow_epe_sums(pred_flow, true_flow)
+    steps = torch.where(
+        s[:, 1] > 0, s[:, 0] / s[:, 1].clamp_min(1), torch.full_like(s[:, 0], math.nan)
+    )
+    return steps if per_step else mean_over_steps(steps)
+
+
+def _grounded_inputs(
+    name: str, pred_occ: Tensor, pred_flow: Tensor, true_origin_occ: Tensor, true_occ: Tensor
+) -> tuple[Tensor, Tensor, Tensor]:
+    pred_occ, true_occ = check_occupancy(name, pred_occ, true_occ)
+    origin, _ = check_occupancy(name, true_origin_occ, true_occ)
+    pred_flow = check_flow(name, "pred_flow", pred_flow, pred_occ.shape)
+    return flow_grounded_occupancy(pred_occ, pred_flow, origin), origin, true_occ
+
+
+def _origin_gate(steps: Tensor, origin: Tensor, positive_above: float) -> Tensor:
+    has_origin = (origin > positive_above).any(dim=(0, 2, 3))
+    return torch.where(has_origin, steps, torch.full_like(steps, math.nan))
+
+
+def flow_grounded_auc(
+    pred_occ: Tensor,
+    pred_flow: Tensor,
+    true_origin_occ: Tensor,
+    true_occ: Tensor,
+    *,
+    positive_above: float = 0.0,
+    n_thresholds: int = AUC_THRESHOLDS,
+    per_step: bool = False,
+) -> Tensor:
+    """Flow-grounded AUC: :func:`occupancy_auc` of ``pred_occ * warp(true_origin_occ,
+    pred_flow)`` against ``true_occ``; a step counts when both its ground truth and its origin
+    have a positive cell; higher is better.
+
+    Args:
+        pred_occ, true_occ: ``(B, T, H, W)`` in [0, 1].
+        pred_flow: ``(B, T, 2, H, W)`` predicted backward flow in cells.
+        true_origin_occ: ``(B, T, H, W)`` the true occupancy of the frame before each step (the
+            last context frame for step 0: :func:`flow_origins`).
+    """
+    name = "flow_grounded_auc"
+    above = _check_above(name, positive_above)
+    n = _check_auc_thresholds(name, n_thresholds)
+    grounded, origin, true_occ = _grounded_inputs(
+        name, pred_occ, pred_flow, true_origin_occ, true_occ
+    )
+    steps = _origin_gate(_auc_steps(grounded, true_occ, above, n), origin, above)
+    return steps if per_step else mean_over_steps(steps)
+
+
+def flow_grounded_soft_iou(
+    pred_occ: Tensor,
+    pred_flow: Tensor,
+    true_origin_occ: Tensor,
+    true_occ: Tensor,
+    *,
+    positive_above: float = 0.0,
+    per_step: bool = False,
+) -> Tensor:
+    """Flow-grounded soft-IoU: :func:`pooled_soft_iou` of the flow-grounded occupancy (see
+    :func:`flow_grounded_auc`, same arguments and gating); higher is better."""
+    name = "flow_grounded_soft_iou"
+    above = _check_above(name, positive_above)
+    grounded, origin, true_occ = _grounded_inputs(
+        name, pred_occ, pred_flow, true_origin_occ, true_occ
+    )
+    steps = _origin_gate(_iou_steps(grounded, true_occ, above), origin, above)
+    return steps if per_step else mean_over_steps(steps)
