@@ -71,7 +71,7 @@ def check_occupancy(
 ) -> tuple[Tensor, Tensor]:
     """A ``(B, T, H, W)`` pair in [0, 1] as floating tensors (ShapeError otherwise; ``validate``:
     also check the values, one device sync)."""
-    preds, target = check_pair(name, preds, target, min_ndim=4, validate_values=validate)
+    preds, target = check_pair(name, preds, target, validate_values=validate)
     if preds.ndim != 4:
         raise ShapeError(
             f"{name}: occupancy must be (B, T, H, W) future steps; got {tuple(preds.shape)}"
