@@ -495,8 +495,9 @@ def auc_vs_ap_cases() -> dict[str, tuple[np.ndarray, np.ndarray]]:
 
 def test_interpolated_auc_against_stepwise_ap() -> None:
     """The brute-force AP is scikit-learn's average_precision_score (sklearn is not installed):
-    with continuous scores over many buckets the two agree to about 0.01; where scores tie or
-    crowd one bucket, the interpolation rewards what the step-wise sum does not."""
+    with continuous scores spread over many buckets the two agree to a few 10^-3; tied score
+    levels lift the interpolated area, scores crowded into one bucket sink it to the prevalence
+    (the figures of docs/metrics.md)."""
     diffs = {}
     for label, (s, y) in auc_vs_ap_cases().items():
         ours = float(
@@ -507,7 +508,7 @@ def test_interpolated_auc_against_stepwise_ap() -> None:
         assert ours == pytest.approx(brute_pr_auc(s, y), abs=1e-9)
         diffs[label] = ours - brute_stepwise_ap(s, y)
     assert abs(diffs["separable, continuous scores"]) < 1e-3
-    assert abs(diffs["overlapping, continuous scores"]) < 0.02
-    assert abs(diffs["rare positives (3 %)"]) < 0.02
-    assert diffs["three score levels"] > 0.02  # the linear P between tied levels lifts the area
-    assert abs(diffs["scores within one bucket"]) > 0.3  # 100 thresholds cannot rank them
+    assert abs(diffs["overlapping, continuous scores"]) < 2e-3
+    assert abs(diffs["rare positives (3 %)"]) < 5e-3
+    assert diffs["three score levels"] > 0.05  # linear P between tied levels lifts the area
+    assert diffs["scores within one bucket"] < -0.5  # 100 thresholds cannot rank them
