@@ -26,6 +26,7 @@ import math
 from typing import Literal
 
 import torch
+import torch.nn.functional as F
 from torch import Tensor
 
 from ogm_lightning.errors import ConfigError, ShapeError
@@ -35,6 +36,7 @@ __all__ = [
     "AUC_THRESHOLDS",
     "Group",
     "auc_histograms",
+    "category_histograms",
     "check_flow",
     "check_group",
     "flow_epe",
@@ -71,12 +73,27 @@ def check_occupancy(
 ) -> tuple[Tensor, Tensor]:
     """A ``(B, T, H, W)`` pair in [0, 1] as floating tensors (ShapeError otherwise; ``validate``:
     also check the values, one device sync)."""
-    preds, target = check_pair(name, preds, target, validate_values=validate)
+    preds, target = check_pair(name, preds, target, validate_values=False)
+    if validate:
+        for field, x in (("preds", preds), ("target", target)):
+            _check_range(name, field, x)
     if preds.ndim != 4:
         raise ShapeError(
             f"{name}: occupancy must be (B, T, H, W) future steps; got {tuple(preds.shape)}"
         )
     return preds, target
+
+
+def _check_range(name: str, field: str, x: Tensor) -> None:
+    """ShapeError unless every value of ``x`` is in [0, 1] (one pass: NaN propagates to the
+    extrema)."""
+    lo, hi = torch.aminmax(x)
+    if not (bool(lo >= 0) and bool(hi <= 1)):
+        bad = int((~((x >= 0) & (x <= 1))).sum())
+        raise ShapeError(
+            f"{name}: {bad} of {x.numel()} values of {field} (shape {tuple(x.shape)}) are outside "
+            f"[0, 1] or NaN ({int(torch.isnan(x).sum())} NaN); occupancy must be a probability"
+        )
 
 
 def check_flow(
@@ -91,7 +108,9 @@ def check_flow(
             f"{name}: {field} must be (B, T, 2, H, W) = {(b, t, 2, h, w)}; got {shape}"
         )
     flow = flow if flow.dtype in (torch.float32, torch.float64) else flow.float()
-    bad = int((~torch.isfinite(flow)).sum()) if validate else 0
+    bad = 0
+    if validate and not bool(torch.isfinite(torch.stack(torch.aminmax(flow))).all()):
+        bad = int((~torch.isfinite(flow)).sum())
     if bad:
         raise ShapeError(f"{name}: {bad} of {flow.numel()} values of {field} are NaN or infinite")
     return flow
@@ -137,13 +156,23 @@ def auc_histograms(preds: Tensor, positive: Tensor, n_thresholds: int = AUC_THRE
         ``(T, 2, n_thresholds)`` float64 counts: ``[:, 0]`` negatives, ``[:, 1]`` positives,
         pooled over the batch and the cells.
     """
+    return category_histograms(preds, positive.to(preds.dtype), 2, n_thresholds)
+
+
+def category_histograms(
+    preds: Tensor, category: Tensor, n_categories: int, n_thresholds: int = AUC_THRESHOLDS
+) -> Tensor:
+    """``(T, n_categories, n_thresholds)`` float64 counts of the AUC buckets of ``preds``
+    ``(B, T, H, W)`` per step and per cell category (``category``: same shape, integer values
+    in ``[0, n_categories)`` as floats); see :func:`auc_histograms`."""
     t = preds.shape[1]
     n = int(n_thresholds)
-    bucket = (torch.ceil(preds * (n - 1)) - 1).clamp_(0, n - 1).to(torch.int64)
-    step = torch.arange(t, device=preds.device).view(1, t, 1, 1)
-    index = (step * 2 + positive.to(torch.int64)) * n + bucket
-    counts = torch.bincount(index.reshape(-1), minlength=t * 2 * n)
-    return counts.to(torch.float64).reshape(t, 2, n)
+    index = (torch.ceil(preds * (n - 1)) - 1).clamp_(0, n - 1)
+    step = torch.arange(t, device=preds.device, dtype=preds.dtype).view(1, t, 1, 1)
+    # exact in float32: the largest index, T * n_categories * n, is far below 2**24
+    index += (step * n_categories + category) * n
+    counts = torch.bincount(index.to(torch.int32).reshape(-1), minlength=t * n_categories * n)
+    return counts.to(torch.float64).reshape(t, n_categories, n)
 
 
 def interpolated_pr_auc(hist: Tensor) -> Tensor:
@@ -177,24 +206,28 @@ def interpolated_pr_auc(hist: Tensor) -> Tensor:
 
 def soft_iou_sums(preds: Tensor, target: Tensor) -> Tensor:
     """``(T, 3)`` float64 ``[sum p g, sum p, sum g]`` per step over the batch and the cells."""
-    p, g = preds.double(), target.double()
-    dims = (0, 2, 3)
-    return torch.stack(((p * g).sum(dims), p.sum(dims), g.sum(dims)), dim=-1)
+    sums = torch.stack(
+        ((preds * target).sum((2, 3)), preds.sum((2, 3)), target.sum((2, 3))), dim=-1
+    )  # per grid in the input dtype, then float64 across grids
+    return sums.double().sum(0)
 
 
 def flow_epe_sums(pred_flow: Tensor, true_flow: Tensor) -> Tensor:
     """``(T, 2)`` float64 ``[sum of |pred - true|_2 over cells with non-zero true flow, number of
     such cells]`` per step over the batch (flows ``(B, T, 2, H, W)`` in cells)."""
-    moving = (true_flow != 0).any(dim=2)
-    err = torch.linalg.vector_norm((pred_flow - true_flow).double(), dim=2)
-    err = torch.where(moving, err, torch.zeros_like(err))
-    return torch.stack((err.sum((0, 2, 3)), moving.sum((0, 2, 3)).double()), dim=-1)
+    moving = (true_flow[:, :, 0] != 0) | (true_flow[:, :, 1] != 0)
+    diff = pred_flow - true_flow
+    err = torch.sqrt(diff[:, :, 0].square() + diff[:, :, 1].square()) * moving
+    # per-grid sums in the input dtype, then float64 across grids and batches
+    err_sum = err.sum(dim=(2, 3)).double().sum(0)
+    return torch.stack((err_sum, moving.sum((0, 2, 3)).double()), dim=-1)
 
 
 def warp_origin(origin: Tensor, flow: Tensor) -> Tensor:
     """``origin`` sampled along the backward ``flow``: ``out[b, t, y, x] =
     origin[b, t, y + flow_y, x + flow_x]``, bilinear between the four surrounding cells, 0 outside
-    the grid (integer flows move every value exactly).
+    the grid (``grid_sample`` with cell centres on the integer coordinates; an integer flow moves
+    every value to within float rounding).
 
     Args:
         origin: ``(B, T, H, W)``; step ``t`` is the occupancy the flow of step ``t`` starts from.
@@ -204,25 +237,21 @@ def warp_origin(origin: Tensor, flow: Tensor) -> Tensor:
         ``(B, T, H, W)`` in the dtype of ``origin``.
     """
     b, t, h, w = origin.shape
-    dtype = torch.promote_types(flow.dtype, torch.float32)
+    dtype = origin.dtype
     ys = torch.arange(h, device=flow.device, dtype=dtype).view(h, 1)
     xs = torch.arange(w, device=flow.device, dtype=dtype).view(1, w)
-    # beyond one cell outside the grid every corner is outside: clamp before the integer cast
-    sx = (xs + flow[:, :, 0].to(dtype)).clamp(-2.0, w + 1.0)
-    sy = (ys + flow[:, :, 1].to(dtype)).clamp(-2.0, h + 1.0)
-    x0, y0 = sx.floor(), sy.floor()
-    fx, fy = sx - x0, sy - y0
-    x0, y0 = x0.to(torch.int64), y0.to(torch.int64)
-    flat = origin.reshape(b * t, h * w)
-    out = torch.zeros(b, t, h, w, dtype=origin.dtype, device=origin.device)
-    for dy, dx in ((0, 0), (0, 1), (1, 0), (1, 1)):
-        yy, xx = y0 + dy, x0 + dx
-        weight = (fy if dy else 1 - fy) * (fx if dx else 1 - fx)
-        inside = (yy >= 0) & (yy < h) & (xx >= 0) & (xx < w)
-        index = (yy.clamp(0, h - 1) * w + xx.clamp(0, w - 1)).reshape(b * t, h * w)
-        value = flat.gather(1, index).reshape(b, t, h, w)
-        out += torch.where(inside, value * weight.to(origin.dtype), torch.zeros_like(value))
-    return out
+    # normalised to [-1, 1] with align_corners=True: -1 and 1 are the centres of the end cells
+    gx = (xs + flow[:, :, 0].to(dtype)) * (2.0 / max(w - 1, 1)) - 1.0
+    gy = (ys + flow[:, :, 1].to(dtype)) * (2.0 / max(h - 1, 1)) - 1.0
+    grid = torch.stack((gx, gy), dim=-1).reshape(b * t, h, w, 2)
+    out = F.grid_sample(
+        origin.reshape(b * t, 1, h, w),
+        grid,
+        mode="bilinear",
+        padding_mode="zeros",
+        align_corners=True,
+    )
+    return out.reshape(b, t, h, w)
 
 
 def flow_origins(last_context: Tensor, target: Tensor) -> Tensor:

@@ -86,14 +86,64 @@ class FlowInputs:
     pred_flow: Tensor | None = None
     true_flow: Tensor | None = None
     origin: Tensor | None = None
-    _grounded: Tensor | None = field(default=None, repr=False)
+    _cache: dict[Any, Tensor] = field(default_factory=dict, repr=False)
 
-    def grounded(self) -> Tensor:
-        """Flow-grounded predicted occupancy ``(B, T, H, W)``, computed on first use."""
-        if self._grounded is None:
+    def scores(self, grounded: bool) -> Tensor:
+        """The predicted occupancy, or the flow-grounded one ``(B, T, H, W)`` (computed once)."""
+        if not grounded:
+            return self.preds
+        if "grounded" not in self._cache:
             assert self.pred_flow is not None and self.origin is not None
-            self._grounded = FF.flow_grounded_occupancy(self.preds, self.pred_flow, self.origin)
-        return self._grounded
+            self._cache["grounded"] = FF.flow_grounded_occupancy(
+                self.preds, self.pred_flow, self.origin
+            )
+        return self._cache["grounded"]
+
+    def _split(self, above: float) -> tuple[Tensor, Tensor | None]:
+        """Positive ground-truth cells, and the observed mask (``None``: no mask given)."""
+        key = ("positive", above)
+        if key not in self._cache:
+            self._cache[key] = self.target > above
+        return self._cache[key], self.observed
+
+    def histograms(self, grounded: bool, above: float, n: int) -> Tensor:
+        """``(T, 3, n)`` AUC bucket counts of negative, observed-positive and occluded-positive
+        cells (every positive counts as observed without a mask), computed once per batch."""
+        key = ("hist", grounded, above, n)
+        if key not in self._cache:
+            positive, observed = self._split(above)
+            category = positive.to(self.preds.dtype)
+            if observed is not None:
+                category = category * (2.0 - observed.to(self.preds.dtype))
+            self._cache[key] = FF.category_histograms(self.scores(grounded), category, 3, n)
+        return self._cache[key]
+
+    def iou_sums(self, grounded: bool, above: float) -> dict[str, Tensor]:
+        """Per group, ``(T, 4)`` ``[sum p g, sum p, sum g, positive cells]``, computed once."""
+        key = ("iou", grounded, above)
+        if key not in self._cache:
+            p, g = self.scores(grounded), self.target
+            positive, observed = self._split(above)
+            all_ = torch.cat(
+                (FF.soft_iou_sums(p, g), positive.sum((0, 2, 3)).to(_F64)[:, None]), dim=-1
+            )
+            out = {"all": all_}
+            if observed is not None:
+                g_obs = g * observed
+                obs = torch.stack(
+                    (
+                        (p * g_obs).sum((2, 3)).double().sum(0),
+                        all_[:, 1],
+                        g_obs.sum((2, 3)).double().sum(0),
+                        (positive & observed).sum((0, 2, 3)).to(_F64),
+                    ),
+                    dim=-1,
+                )
+                occ = all_ - obs
+                occ[:, 1] = all_[:, 1]  # the prediction is scored on every cell
+                out.update(observed=obs, occluded=occ)
+            self._cache[key] = out
+        return self._cache[key]
 
 
 class StepKernel:
@@ -133,9 +183,15 @@ class AUCKernel(StepKernel):
         self.needs = ("pred_flow",) if grounded else (() if group == "all" else ("observed",))
 
     def step_stats(self, x: FlowInputs) -> Tensor:
-        preds = x.grounded() if self.grounded else x.preds
-        target = FF.restrict_target(x.target, x.observed, self.group)
-        hist = FF.auc_histograms(preds, target > self.above, self.n).reshape(-1, 2 * self.n)
+        h = x.histograms(self.grounded, self.above, self.n)  # negatives, observed, occluded
+        neg, obs, occ = h[:, 0], h[:, 1], h[:, 2]
+        if self.group == "all":
+            pair = (neg, obs + occ)
+        elif self.group == "observed":
+            pair = (neg + occ, obs)
+        else:
+            pair = (neg + obs, occ)
+        hist = torch.cat(pair, dim=-1)
         if self.grounded:
             hist = torch.cat((hist, _origin_count(x, self.above)), dim=-1)
         return hist
@@ -156,10 +212,7 @@ class SoftIoUKernel(StepKernel):
         self.needs = ("pred_flow",) if grounded else (() if group == "all" else ("observed",))
 
     def step_stats(self, x: FlowInputs) -> Tensor:
-        preds = x.grounded() if self.grounded else x.preds
-        target = FF.restrict_target(x.target, x.observed, self.group)
-        positives = (target > self.above).sum(dim=(0, 2, 3)).to(_F64)[:, None]
-        parts = [FF.soft_iou_sums(preds, target), positives]
+        parts = [x.iou_sums(self.grounded, self.above)[self.group]]
         if self.grounded:
             parts.append(_origin_count(x, self.above))
         return torch.cat(parts, dim=-1)
