@@ -23,6 +23,7 @@ positive when ``target > positive_above`` (Keras casts the labels to bool: ``pos
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from typing import Literal
 
 import torch
@@ -156,21 +157,24 @@ def auc_histograms(preds: Tensor, positive: Tensor, n_thresholds: int = AUC_THRE
         ``(T, 2, n_thresholds)`` float64 counts: ``[:, 0]`` negatives, ``[:, 1]`` positives,
         pooled over the batch and the cells.
     """
-    return category_histograms(preds, positive.to(preds.dtype), 2, n_thresholds)
+    return category_histograms(preds, [positive], n_thresholds)
 
 
 def category_histograms(
-    preds: Tensor, category: Tensor, n_categories: int, n_thresholds: int = AUC_THRESHOLDS
+    preds: Tensor, masks: Sequence[Tensor], n_thresholds: int = AUC_THRESHOLDS
 ) -> Tensor:
-    """``(T, n_categories, n_thresholds)`` float64 counts of the AUC buckets of ``preds``
-    ``(B, T, H, W)`` per step and per cell category (``category``: same shape, integer values
-    in ``[0, n_categories)`` as floats); see :func:`auc_histograms`."""
+    """``(T, len(masks) + 1, n_thresholds)`` float64 counts of the AUC buckets of ``preds``
+    ``(B, T, H, W)`` per step and per cell category, a cell's category being the number of the
+    bool ``masks`` (same shape) that hold it; see :func:`auc_histograms`."""
     t = preds.shape[1]
     n = int(n_thresholds)
-    index = (torch.ceil(preds * (n - 1)) - 1).clamp_(0, n - 1)
-    step = torch.arange(t, device=preds.device, dtype=preds.dtype).view(1, t, 1, 1)
-    # exact in float32: the largest index, T * n_categories * n, is far below 2**24
-    index += (step * n_categories + category) * n
+    n_categories = len(masks) + 1
+    # bucket + 1 = ceil(p (n - 1)) clamped to [1, n - 1]; the index is exact in float32 (its
+    # largest value, T * n_categories * n, is far below 2**24)
+    offset = torch.arange(t, device=preds.device, dtype=preds.dtype) * (n_categories * n) - 1
+    index = torch.ceil(preds * (n - 1)).clamp_(1, n - 1).add_(offset.view(1, t, 1, 1))
+    for mask in masks:
+        index.add_(mask, alpha=n)
     counts = torch.bincount(index.to(torch.int32).reshape(-1), minlength=t * n_categories * n)
     return counts.to(torch.float64).reshape(t, n_categories, n)
 
@@ -216,8 +220,9 @@ def flow_epe_sums(pred_flow: Tensor, true_flow: Tensor) -> Tensor:
     """``(T, 2)`` float64 ``[sum of |pred - true|_2 over cells with non-zero true flow, number of
     such cells]`` per step over the batch (flows ``(B, T, 2, H, W)`` in cells)."""
     moving = (true_flow[:, :, 0] != 0) | (true_flow[:, :, 1] != 0)
-    diff = pred_flow - true_flow
-    err = torch.sqrt(diff[:, :, 0].square() + diff[:, :, 1].square()) * moving
+    # in place on one buffer: large temporaries cost more than the arithmetic on a CPU
+    sq = (pred_flow - true_flow).square_()
+    err = sq[:, :, 0].add_(sq[:, :, 1]).sqrt_().masked_fill_(~moving, 0.0)
     # per-grid sums in the input dtype, then float64 across grids and batches
     err_sum = err.sum(dim=(2, 3)).double().sum(0)
     return torch.stack((err_sum, moving.sum((0, 2, 3)).double()), dim=-1)
@@ -237,13 +242,17 @@ def warp_origin(origin: Tensor, flow: Tensor) -> Tensor:
         ``(B, T, H, W)`` in the dtype of ``origin``.
     """
     b, t, h, w = origin.shape
+    if h < 2 or w < 2:
+        raise ShapeError(f"warp_origin: grids must be at least 2 x 2 cells; got {h} x {w}")
     dtype = origin.dtype
-    ys = torch.arange(h, device=flow.device, dtype=dtype).view(h, 1)
-    xs = torch.arange(w, device=flow.device, dtype=dtype).view(1, w)
+    sx, sy = 2.0 / (w - 1), 2.0 / (h - 1)
     # normalised to [-1, 1] with align_corners=True: -1 and 1 are the centres of the end cells
-    gx = (xs + flow[:, :, 0].to(dtype)) * (2.0 / max(w - 1, 1)) - 1.0
-    gy = (ys + flow[:, :, 1].to(dtype)) * (2.0 / max(h - 1, 1)) - 1.0
-    grid = torch.stack((gx, gy), dim=-1).reshape(b * t, h, w, 2)
+    ys = torch.arange(h, device=flow.device, dtype=dtype).view(h, 1).expand(h, w)
+    xs = torch.arange(w, device=flow.device, dtype=dtype).view(1, w).expand(h, w)
+    identity = torch.stack((xs * sx - 1.0, ys * sy - 1.0), dim=-1)
+    scale = torch.tensor([sx, sy], device=flow.device, dtype=dtype)
+    grid = torch.addcmul(identity, flow.to(dtype).permute(0, 1, 3, 4, 2), scale)
+    grid = grid.reshape(b * t, h, w, 2)
     out = F.grid_sample(
         origin.reshape(b * t, 1, h, w),
         grid,
@@ -276,7 +285,7 @@ def flow_origins(last_context: Tensor, target: Tensor) -> Tensor:
 def flow_grounded_occupancy(pred_occ: Tensor, pred_flow: Tensor, true_origin_occ: Tensor) -> Tensor:
     """``pred_occ * warp_origin(true_origin_occ, pred_flow)``: occupancy that both the predicted
     occupancy and the predicted flow (applied to the true origin) put there, ``(B, T, H, W)``."""
-    return pred_occ * warp_origin(true_origin_occ, pred_flow).clamp(0.0, 1.0)
+    return warp_origin(true_origin_occ, pred_flow).clamp_(0.0, 1.0).mul_(pred_occ)
 
 
 def mean_over_steps(values: Tensor) -> Tensor:

@@ -112,30 +112,42 @@ class FlowInputs:
         key = ("hist", grounded, above, n)
         if key not in self._cache:
             positive, observed = self._split(above)
-            category = positive.to(self.preds.dtype)
-            if observed is not None:
-                category = category * (2.0 - observed.to(self.preds.dtype))
-            self._cache[key] = FF.category_histograms(self.scores(grounded), category, 3, n)
+            masks = [positive] if observed is None else [positive, positive & ~observed]
+            hist = FF.category_histograms(self.scores(grounded), masks, n)
+            if observed is None:
+                hist = torch.cat((hist, torch.zeros_like(hist[:, :1])), dim=1)
+            self._cache[key] = hist
         return self._cache[key]
 
-    def iou_sums(self, grounded: bool, above: float) -> dict[str, Tensor]:
+    def positives(self, above: float, n: int) -> Tensor:
+        """``(T, 2)`` positive cells of the observed and the occluded objects per step."""
+        return self.histograms(False, above, n)[:, 1:].sum(-1)
+
+    def origin_hits(self, above: float) -> Tensor:
+        """``(T, 1)`` 1 where the batch's origin has a positive cell at that step, else 0."""
+        key = ("origin", above)
+        if key not in self._cache:
+            assert self.origin is not None
+            hit = self.origin.amax(dim=(0, 2, 3)) > above
+            self._cache[key] = hit.to(_F64)[:, None]
+        return self._cache[key]
+
+    def iou_sums(self, grounded: bool, above: float, n: int) -> dict[str, Tensor]:
         """Per group, ``(T, 4)`` ``[sum p g, sum p, sum g, positive cells]``, computed once."""
         key = ("iou", grounded, above)
         if key not in self._cache:
             p, g = self.scores(grounded), self.target
-            positive, observed = self._split(above)
-            all_ = torch.cat(
-                (FF.soft_iou_sums(p, g), positive.sum((0, 2, 3)).to(_F64)[:, None]), dim=-1
-            )
+            pos = self.positives(above, n)  # (T, 2): observed, occluded
+            all_ = torch.cat((FF.soft_iou_sums(p, g), pos.sum(-1, keepdim=True)), dim=-1)
             out = {"all": all_}
-            if observed is not None:
-                g_obs = g * observed
+            if self.observed is not None:
+                g_obs = torch.where(self.observed, g, 0.0)
                 obs = torch.stack(
                     (
                         (p * g_obs).sum((2, 3)).double().sum(0),
                         all_[:, 1],
                         g_obs.sum((2, 3)).double().sum(0),
-                        (positive & observed).sum((0, 2, 3)).to(_F64),
+                        pos[:, 0],
                     ),
                     dim=-1,
                 )
@@ -168,13 +180,9 @@ def _nan_unless(ok: Tensor, value: Tensor) -> Tensor:
     return torch.where(ok, value, torch.full_like(value, math.nan))
 
 
-def _origin_count(x: FlowInputs, above: float) -> Tensor:
-    assert x.origin is not None
-    return (x.origin > above).sum(dim=(0, 2, 3)).to(_F64)[:, None]
-
-
 class AUCKernel(StepKernel):
-    """Histograms ``(2 n)`` of negative then positive scores (+ origin positives when grounded)."""
+    """Histograms ``(2 n)`` of negative then positive scores (+ the number of batches whose origin
+    has a positive cell, when grounded)."""
 
     def __init__(self, options: FlowOptions, group: Group = "all", grounded: bool = False) -> None:
         self.above, self.n = options.positive_above, options.n_thresholds
@@ -193,7 +201,7 @@ class AUCKernel(StepKernel):
             pair = (neg + obs, occ)
         hist = torch.cat(pair, dim=-1)
         if self.grounded:
-            hist = torch.cat((hist, _origin_count(x, self.above)), dim=-1)
+            hist = torch.cat((hist, x.origin_hits(self.above)), dim=-1)
         return hist
 
     def reduce(self, stats: Tensor) -> Tensor:
@@ -203,18 +211,19 @@ class AUCKernel(StepKernel):
 
 
 class SoftIoUKernel(StepKernel):
-    """``[sum p g, sum p, sum g, positive cells]`` (+ origin positives when grounded)."""
+    """``[sum p g, sum p, sum g, positive cells]`` (+ the number of batches whose origin has a
+    positive cell, when grounded)."""
 
     def __init__(self, options: FlowOptions, group: Group = "all", grounded: bool = False) -> None:
-        self.above = options.positive_above
+        self.above, self.n = options.positive_above, options.n_thresholds
         self.group, self.grounded = group, grounded
         self.size = 4 + (1 if grounded else 0)
         self.needs = ("pred_flow",) if grounded else (() if group == "all" else ("observed",))
 
     def step_stats(self, x: FlowInputs) -> Tensor:
-        parts = [x.iou_sums(self.grounded, self.above)[self.group]]
+        parts = [x.iou_sums(self.grounded, self.above, self.n)[self.group]]
         if self.grounded:
-            parts.append(_origin_count(x, self.above))
+            parts.append(x.origin_hits(self.above))
         return torch.cat(parts, dim=-1)
 
     def reduce(self, stats: Tensor) -> Tensor:
