@@ -3,7 +3,8 @@ pass: ``--sequences`` sequences of 15 future 128 x 128 frames in batches of ``--
 
 Run from the repository root: ``python benchmarks/occupancy_flow_metrics.py`` (``--quick`` for a
 smoke run). Prints one row per metric set: seconds of ``update`` over the whole pass (the median
-of ``--repeats`` passes) and its share of the study collection's time.
+of ``--repeats`` interleaved passes) as process CPU time (robust on a shared machine: time spent
+waiting for a core is left out) and as wall time, each with its share of the study collection's.
 """
 
 from __future__ import annotations
@@ -59,12 +60,15 @@ def make_batches(sequences: int, batch: int) -> list[dict[str, torch.Tensor]]:
     return out
 
 
-def timed_pass(make: Callable[[], object], feed: Callable[[object, dict], None], batches) -> float:
+def timed_pass(
+    make: Callable[[], object], feed: Callable[[object, dict], None], batches
+) -> tuple[float, float]:
+    """``(CPU seconds, wall seconds)`` of feeding every batch to a fresh metric."""
     metric = make()
-    t0 = time.perf_counter()
+    c0, t0 = time.process_time(), time.perf_counter()
     for batch in batches:
         feed(metric, batch)
-    return time.perf_counter() - t0
+    return time.process_time() - c0, time.perf_counter() - t0
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -113,19 +117,23 @@ def main(argv: list[str] | None = None) -> None:
         "occupancy-flow, all 9": (flow(("pred_flow", "true_flow", "observed")), feed_flow),
         "occupancy-flow, no flow / mask (2)": (flow(()), feed_flow),
     }
-    times: dict[str, list[float]] = {k: [] for k in sets}
+    times: dict[str, list[tuple[float, float]]] = {k: [] for k in sets}
     for _ in range(args.repeats):
         for k, (make, feed) in sets.items():
             times[k].append(timed_pass(make, feed, batches))
-    median = {k: statistics.median(v) for k, v in times.items()}
-    ref = median["study (mse, is, is_public, ap, accuracy)"]
+    cpu = {k: statistics.median(c for c, _ in v) for k, v in times.items()}
+    wall = {k: statistics.median(w for _, w in v) for k, v in times.items()}
+    ref = "study (mse, is, is_public, ap, accuracy)"
     print(
         f"{args.sequences} sequences of {STEPS} x {GRID} x {GRID}, batches of {args.batch}, "
         f"median of {args.repeats} passes, torch threads {torch.get_num_threads()}"
     )
-    print(f"{'metric set':45s} {'update s':>9s} {'/ study':>8s}")
-    for k, s in median.items():
-        print(f"{k:45s} {s:9.3f} {100 * s / ref:7.1f} %")
+    print(f"{'metric set':42s} {'CPU s':>8s} {'/ study':>8s} {'wall s':>8s} {'/ study':>8s}")
+    for k in sets:
+        print(
+            f"{k:42s} {cpu[k]:8.2f} {100 * cpu[k] / cpu[ref]:6.1f} % "
+            f"{wall[k]:8.2f} {100 * wall[k] / wall[ref]:6.1f} %"
+        )
 
 
 if __name__ == "__main__":

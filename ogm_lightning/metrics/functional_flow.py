@@ -172,7 +172,7 @@ def category_histograms(
     # bucket + 1 = ceil(p (n - 1)) clamped to [1, n - 1]; the index is exact in float32 (its
     # largest value, T * n_categories * n, is far below 2**24)
     offset = torch.arange(t, device=preds.device, dtype=preds.dtype) * (n_categories * n) - 1
-    index = torch.ceil(preds * (n - 1)).clamp_(1, n - 1).add_(offset.view(1, t, 1, 1))
+    index = torch.mul(preds, n - 1).ceil_().clamp_(1, n - 1).add_(offset.view(1, t, 1, 1))
     for mask in masks:
         index.add_(mask, alpha=n)
     counts = torch.bincount(index.to(torch.int32).reshape(-1), minlength=t * n_categories * n)

@@ -138,15 +138,17 @@ class FlowInputs:
         if key not in self._cache:
             p, g = self.scores(grounded), self.target
             pos = self.positives(above, n)  # (T, 2): observed, occluded
-            all_ = torch.cat((FF.soft_iou_sums(p, g), pos.sum(-1, keepdim=True)), dim=-1)
+            pg = p * g
+            sums = [pg.sum((2, 3)), p.sum((2, 3)), g.sum((2, 3))]  # per grid, then float64
+            all_ = torch.stack([x.double().sum(0) for x in sums] + [pos.sum(-1)], dim=-1)
             out = {"all": all_}
             if self.observed is not None:
-                g_obs = torch.where(self.observed, g, 0.0)
+                hidden = ~self.observed
                 obs = torch.stack(
                     (
-                        (p * g_obs).sum((2, 3)).double().sum(0),
+                        pg.masked_fill_(hidden, 0.0).sum((2, 3)).double().sum(0),
                         all_[:, 1],
-                        g_obs.sum((2, 3)).double().sum(0),
+                        g.masked_fill(hidden, 0.0).sum((2, 3)).double().sum(0),
                         pos[:, 0],
                     ),
                     dim=-1,
