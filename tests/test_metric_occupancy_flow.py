@@ -24,6 +24,7 @@ from ogm_lightning.metrics import (
     PooledSoftIoU,
     build_metric_collection,
     metric_names,
+    register_metric,
 )
 from ogm_lightning.metrics import functional as MF
 
@@ -455,6 +456,19 @@ def test_the_registry_table_and_the_untouched_study_tables() -> None:
     assert every.metric_names == grid
     with pytest.raises(ConfigError, match="none of the metrics"):
         build_metric_collection(["occupancy"], horizons=(2,), metrics=list(FLOW_TABLE))
+
+
+def test_registering_checks_the_kernel_and_the_needs() -> None:
+    from dataclasses import replace
+
+    auc = METRICS["occupancy_auc"]
+    with pytest.raises(ConfigError, match="needs a step_kernel"):
+        register_metric(replace(auc, name="auc2", step_kernel=None))
+    with pytest.raises(ConfigError, match="needs a kernel"):
+        register_metric(replace(auc, name="auc3", table="extra"))
+    with pytest.raises(ConfigError, match="unknown"):
+        register_metric(replace(auc, name="auc4", needs=("lidar",)))
+    assert not {"auc2", "auc3", "auc4"} & set(METRICS)
 
 
 def test_the_result_renders_as_a_table() -> None:
