@@ -46,6 +46,7 @@ __all__ = [
     "flow_grounded_occupancy",
     "flow_grounded_soft_iou",
     "flow_origins",
+    "grid_dot",
     "interpolated_pr_auc",
     "mean_over_steps",
     "occupancy_auc",
@@ -208,10 +209,18 @@ def interpolated_pr_auc(hist: Tensor) -> Tensor:
     return torch.where(positives[..., 0] > 0, auc, torch.full_like(auc, math.nan))
 
 
+def grid_dot(a: Tensor, b: Tensor) -> Tensor:
+    """``(B, T)`` ``sum a b`` over each grid of ``(B, T, H, W)`` tensors (a batched dot product:
+    no product tensor is formed)."""
+    bt, hw = a.shape[0] * a.shape[1], a.shape[2] * a.shape[3]
+    dot = torch.bmm(a.reshape(bt, 1, hw), b.reshape(bt, hw, 1).to(a.dtype))
+    return dot.reshape(a.shape[:2])
+
+
 def soft_iou_sums(preds: Tensor, target: Tensor) -> Tensor:
     """``(T, 3)`` float64 ``[sum p g, sum p, sum g]`` per step over the batch and the cells."""
     sums = torch.stack(
-        ((preds * target).sum((2, 3)), preds.sum((2, 3)), target.sum((2, 3))), dim=-1
+        (grid_dot(preds, target), preds.sum((2, 3)), target.sum((2, 3))), dim=-1
     )  # per grid in the input dtype, then float64 across grids
     return sums.double().sum(0)
 

@@ -132,32 +132,36 @@ class FlowInputs:
             self._cache[key] = hit.to(_F64)[:, None]
         return self._cache[key]
 
-    def iou_sums(self, grounded: bool, above: float, n: int) -> dict[str, Tensor]:
-        """Per group, ``(T, 4)`` ``[sum p g, sum p, sum g, positive cells]``, computed once."""
+    def iou_sums(self, grounded: bool, above: float, n: int, group: Group) -> Tensor:
+        """``(T, 4)`` ``[sum p g, sum p, sum g, positive cells]`` of one group, the shared parts
+        computed once per batch."""
         key = ("iou", grounded, above)
         if key not in self._cache:
             p, g = self.scores(grounded), self.target
-            pos = self.positives(above, n)  # (T, 2): observed, occluded
-            pg = p * g
-            sums = [pg.sum((2, 3)), p.sum((2, 3)), g.sum((2, 3))]  # per grid, then float64
-            all_ = torch.stack([x.double().sum(0) for x in sums] + [pos.sum(-1)], dim=-1)
-            out = {"all": all_}
-            if self.observed is not None:
-                hidden = ~self.observed
-                obs = torch.stack(
-                    (
-                        pg.masked_fill_(hidden, 0.0).sum((2, 3)).double().sum(0),
-                        all_[:, 1],
-                        g.masked_fill(hidden, 0.0).sum((2, 3)).double().sum(0),
-                        pos[:, 0],
-                    ),
-                    dim=-1,
-                )
-                occ = all_ - obs
-                occ[:, 1] = all_[:, 1]  # the prediction is scored on every cell
-                out.update(observed=obs, occluded=occ)
-            self._cache[key] = out
-        return self._cache[key]
+            pos = self.positives(above, n).sum(-1, keepdim=True)
+            self._cache[key] = torch.cat((FF.soft_iou_sums(p, g), pos), dim=-1)
+        all_ = self._cache[key]
+        if group == "all":
+            return all_
+        key = ("iou_observed", grounded, above)
+        if key not in self._cache:
+            assert self.observed is not None
+            p, g_obs = self.scores(grounded), self.target.masked_fill(~self.observed, 0.0)
+            self._cache[key] = torch.stack(
+                (
+                    FF.grid_dot(p, g_obs).double().sum(0),
+                    all_[:, 1],  # the prediction is scored on every cell
+                    g_obs.sum((2, 3)).double().sum(0),
+                    self.positives(above, n)[:, 0],
+                ),
+                dim=-1,
+            )
+        obs = self._cache[key]
+        if group == "observed":
+            return obs
+        occ = all_ - obs
+        occ[:, 1] = all_[:, 1]
+        return occ
 
 
 class StepKernel:
@@ -223,7 +227,7 @@ class SoftIoUKernel(StepKernel):
         self.needs = ("pred_flow",) if grounded else (() if group == "all" else ("observed",))
 
     def step_stats(self, x: FlowInputs) -> Tensor:
-        parts = [x.iou_sums(self.grounded, self.above, self.n)[self.group]]
+        parts = [x.iou_sums(self.grounded, self.above, self.n, self.group)]
         if self.grounded:
             parts.append(x.origin_hits(self.above))
         return torch.cat(parts, dim=-1)
