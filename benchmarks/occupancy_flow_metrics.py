@@ -115,6 +115,8 @@ def main(argv: list[str] | None = None) -> None:
             feed_grid,
         ),
         "occupancy-flow, all 9": (flow(("pred_flow", "true_flow", "observed")), feed_flow),
+        "occupancy-flow, mask, no flow (6)": (flow(("observed",)), feed_flow),
+        "occupancy-flow, predicted flow only (4)": (flow(("pred_flow",)), feed_flow),
         "occupancy-flow, no flow / mask (2)": (flow(()), feed_flow),
     }
     times: dict[str, list[tuple[float, float]]] = {k: [] for k in sets}
