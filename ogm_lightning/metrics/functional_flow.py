@@ -141,7 +141,7 @@ def restrict_target(target: Tensor, observed: Tensor | None, group: Group) -> Te
     if group == "all":
         return target
     keep = observed if group == "observed" else ~observed  # type: ignore[operator]
-    return torch.where(keep, target, torch.zeros_like(target))
+    return target * keep  # a product with the mask: much faster than where on a CPU
 
 
 def auc_histograms(preds: Tensor, positive: Tensor, n_thresholds: int = AUC_THRESHOLDS) -> Tensor:
@@ -229,9 +229,10 @@ def flow_epe_sums(pred_flow: Tensor, true_flow: Tensor) -> Tensor:
     """``(T, 2)`` float64 ``[sum of |pred - true|_2 over cells with non-zero true flow, number of
     such cells]`` per step over the batch (flows ``(B, T, 2, H, W)`` in cells)."""
     moving = (true_flow[:, :, 0] != 0) | (true_flow[:, :, 1] != 0)
-    # in place on one buffer: large temporaries cost more than the arithmetic on a CPU
+    # in place on one buffer, masks applied by products: large temporaries and where /
+    # masked_fill cost more than the arithmetic on a CPU
     sq = (pred_flow - true_flow).square_()
-    err = sq[:, :, 0].add_(sq[:, :, 1]).sqrt_().masked_fill_(~moving, 0.0)
+    err = sq[:, :, 0].add_(sq[:, :, 1]).sqrt_().mul_(moving)
     # per-grid sums in the input dtype, then float64 across grids and batches
     err_sum = err.sum(dim=(2, 3)).double().sum(0)
     return torch.stack((err_sum, moving.sum((0, 2, 3)).double()), dim=-1)

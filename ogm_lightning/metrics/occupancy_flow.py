@@ -146,7 +146,7 @@ class FlowInputs:
         key = ("iou_observed", grounded, above)
         if key not in self._cache:
             assert self.observed is not None
-            p, g_obs = self.scores(grounded), self.target.masked_fill(~self.observed, 0.0)
+            p, g_obs = self.scores(grounded), self.target * self.observed
             self._cache[key] = torch.stack(
                 (
                     FF.grid_dot(p, g_obs).double().sum(0),
