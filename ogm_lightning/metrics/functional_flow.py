@@ -317,13 +317,13 @@ def _iou_steps(preds: Tensor, target: Tensor, positive_above: float) -> Tensor:
     return torch.where(counted, iou, torch.full_like(iou, math.nan))
 
 
-def _check_auc_thresholds(name: str, n_thresholds: int) -> int:
+def check_n_thresholds(name: str, n_thresholds: int) -> int:
     if isinstance(n_thresholds, bool) or not isinstance(n_thresholds, int) or n_thresholds < 3:
         raise ConfigError(f"{name}: n_thresholds must be an int >= 3; got {n_thresholds!r}")
     return n_thresholds
 
 
-def _check_above(name: str, positive_above: float) -> float:
+def check_positive_above(name: str, positive_above: float) -> float:
     v = float(positive_above)
     if not (math.isfinite(v) and 0.0 <= v < 1.0):
         raise ConfigError(f"{name}: positive_above must lie in [0, 1); got {positive_above!r}")
@@ -360,8 +360,8 @@ def occupancy_auc(
     check_group(name, group)
     if group != "all":
         observed = check_observed(name, observed, preds.shape)
-    above = _check_above(name, positive_above)
-    n = _check_auc_thresholds(name, n_thresholds)
+    above = check_positive_above(name, positive_above)
+    n = check_n_thresholds(name, n_thresholds)
     steps = _auc_steps(preds, restrict_target(target, observed, group), above, n)
     return steps if per_step else mean_over_steps(steps)
 
@@ -384,7 +384,7 @@ def pooled_soft_iou(
     check_group(name, group)
     if group != "all":
         observed = check_observed(name, observed, preds.shape)
-    above = _check_above(name, positive_above)
+    above = check_positive_above(name, positive_above)
     steps = _iou_steps(preds, restrict_target(target, observed, group), above)
     return steps if per_step else mean_over_steps(steps)
 
@@ -446,8 +446,8 @@ def flow_grounded_auc(
             last context frame for step 0: :func:`flow_origins`).
     """
     name = "flow_grounded_auc"
-    above = _check_above(name, positive_above)
-    n = _check_auc_thresholds(name, n_thresholds)
+    above = check_positive_above(name, positive_above)
+    n = check_n_thresholds(name, n_thresholds)
     grounded, origin, true_occ = _grounded_inputs(
         name, pred_occ, pred_flow, true_origin_occ, true_occ
     )
@@ -467,7 +467,7 @@ def flow_grounded_soft_iou(
     """Flow-grounded soft-IoU: :func:`pooled_soft_iou` of the flow-grounded occupancy (see
     :func:`flow_grounded_auc`, same arguments and gating); higher is better."""
     name = "flow_grounded_soft_iou"
-    above = _check_above(name, positive_above)
+    above = check_positive_above(name, positive_above)
     grounded, origin, true_occ = _grounded_inputs(
         name, pred_occ, pred_flow, true_origin_occ, true_occ
     )

@@ -266,7 +266,7 @@ def _check_steps(name: str, steps: int) -> int:
 
 def _options(name: str, positive_above: float, n_thresholds: int) -> FlowOptions:
     return FlowOptions(
-        FF._check_above(name, positive_above), FF._check_auc_thresholds(name, n_thresholds)
+        FF.check_positive_above(name, positive_above), FF.check_n_thresholds(name, n_thresholds)
     )
 
 
