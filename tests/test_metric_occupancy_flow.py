@@ -359,6 +359,7 @@ def test_per_batch_accumulation_equals_one_pass_and_the_functional_form() -> Non
     assert all(not m.is_differentiable and not m.full_state_update for m in acc.values())
 
 
+@pytest.mark.filterwarnings("ignore:The ``compute`` method:UserWarning")  # the merged copy
 def test_summed_states_of_two_halves_equal_one_pass() -> None:
     """What the DDP reduction does (every state has ``dist_reduce_fx="sum"``)."""
     first, second = scene(20), scene(21)
