@@ -151,6 +151,45 @@ def test_ray_cells_match_dense_sampling() -> None:
         assert (got & ~ref).sum() <= 1
 
 
+def _traverse(origin: tuple[float, float], end: np.ndarray, h: int, w: int) -> set[int]:
+    """Reference: one ray's cells by stepping from grid line to grid line (Amanatides–Woo)."""
+    (r, c), (er, ec) = origin, end
+    dr, dc = er - r, ec - c
+    # the start cell: the one the ray leaves into when the origin is on a grid line
+    cells = {int(np.floor(r + 1e-9 * np.sign(dr))) * w + int(np.floor(c + 1e-9 * np.sign(dc)))}
+    ts = []
+    for o, d, axis in ((r, dr, 0), (c, dc, 1)):
+        if d == 0:
+            continue
+        k = np.floor(o) + 1 if d > 0 else np.ceil(o) - 1
+        while 0 < (k - o) / d < 1:
+            ts.append(((k - o) / d, axis, int(k) if d > 0 else int(k) - 1))
+            k += 1 if d > 0 else -1
+    for t, axis, idx in ts:
+        rr = idx if axis == 0 else int(np.floor(r + t * dr))
+        cc = idx if axis == 1 else int(np.floor(c + t * dc))
+        if 0 <= rr < h and 0 <= cc < w:
+            cells.add(rr * w + cc)
+    return cells
+
+
+def test_ray_cells_equal_the_union_of_per_ray_traversals() -> None:
+    rng = np.random.default_rng(5)
+    h, w = 40, 36
+    for trial in range(6):
+        origin = (20.0, 18.0) if trial % 2 else tuple(rng.uniform(2, 34, 2))
+        n = [3, 40, 400][trial % 3]
+        a = rng.uniform(-np.pi, np.pi, n)
+        r = np.where(rng.uniform(size=n) < 0.5, rng.uniform(0.2, 8, n), rng.uniform(8, 60, n))
+        ends = np.stack([origin[0] + r * np.cos(a), origin[1] + r * np.sin(a)], -1)
+        if trial % 2:  # rays along the grid lines through the origin (floor convention)
+            axis = [[0, 7.5], [0, -30.2], [4.2, 0], [-50, 0]]
+            ends = np.concatenate([ends, np.asarray(origin) + np.array(axis)])
+        want = set().union(*(_traverse(origin, e, h, w) for e in ends))
+        got = ray_cells(origin, ends, np.ones(len(ends)), (h, w))
+        assert set(got.tolist()) == want, trial
+
+
 def test_scan_free_before_hit_unknown_behind() -> None:
     # Points on the front face (x = 8 m) of a wall-like object straight ahead.
     ys = np.linspace(-1.0, 1.0, 21)

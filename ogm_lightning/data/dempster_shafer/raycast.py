@@ -1,52 +1,91 @@
-"""Ray casting on the grid: the cells each LiDAR ray crosses before its return (exact grid-line
-crossings, vectorised over rays)."""
+"""Ray casting on the grid: the cells the LiDAR rays of one scan cross before their returns.
+
+The union over all rays is computed per cell, not per ray, so the cost grows with the grid and
+the scan's azimuth resolution, not with rays × their lengths. Seen from the origin, a cell that does
+not hold the origin subtends an open azimuth interval; a ray crosses the cell exactly when its
+azimuth lies in that interval and its length exceeds the distance at which its direction enters
+the cell. With the rays sorted by azimuth, a range-maximum table gives each cell the longest ray of
+its interval in one pass:
+
+* longer than the cell's farthest corner: the cell is crossed;
+* not longer than the cell's nearest point: no ray of the interval reaches it;
+* otherwise that longest ray is tested exactly (slab entry distance), and only where it misses are
+  the interval's other rays tested.
+
+The result is the set of cells an exact traversal (Amanatides–Woo) of every ray gives; only rays
+passing exactly through a cell corner or ending exactly on a grid line can differ (measure zero).
+"""
 
 from __future__ import annotations
+
+import functools
 
 import numpy as np
 
 from ogm_lightning.errors import ShapeError
 
 
-def _line_crossings(
-    o: float,
-    d: np.ndarray,
-    t_stop: np.ndarray,
-    o_other: float,
-    d_other: np.ndarray,
-    size: int,
-    size_other: int,
-) -> tuple[np.ndarray, np.ndarray]:
-    """Cells entered where rays cross the grid lines of one axis (Amanatides–Woo, vectorised).
+def _range_max(values: np.ndarray) -> list[np.ndarray]:
+    """Sparse table: level ``k`` holds the maximum of ``values[i : i + 2**k]`` for every ``i``."""
+    table = [values]
+    k = 1
+    while (1 << k) <= len(values):
+        prev, half = table[-1], 1 << (k - 1)
+        table.append(np.maximum(prev[:-half], prev[half:]))
+        k += 1
+    return table
 
-    Along this axis a ray starts at ``o`` and moves by ``d`` per unit of the ray parameter ``t``;
-    grid lines sit at integer coordinates. The k-th line crossed is at ``t = t_first + k / |d|``.
-    Returns the (this axis, other axis) indices of the cells entered at every crossing with
-    ``0 < t < t_stop`` (``t_stop`` never goes past the grid border).
-    """
-    steps = np.abs(d) * t_stop
-    k_max = int(np.ceil(steps.max())) + 1 if steps.size else 1
-    k = np.arange(k_max, dtype=np.float32)
-    pos = d > 0
-    moving = d != 0
-    safe_d = np.where(moving, d, 1.0)
-    # First line strictly after the start: floor(o) + 1 going up, ceil(o) - 1 going down.
-    first = np.where(pos, np.floor(o) + 1.0, np.ceil(o) - 1.0)
-    t_first = ((first - o) / safe_d).astype(np.float32)
-    dt = (1.0 / np.abs(safe_d)).astype(np.float32)
-    t = t_first[:, None] + k[None, :] * dt[:, None]  # (R, K)
-    stop = np.where(moving, t_stop, -1.0).astype(np.float32)[:, None]
-    valid = t < stop
-    # Clamp so that the crossings past the stop (masked out below) cannot overflow the int cast.
-    t = np.minimum(t, np.maximum(stop, 0.0))
-    # Entered index on this axis: the line coordinate going up, one less going down.
-    base = np.where(pos, first, first - 1.0).astype(np.int32)
-    sign = np.where(pos, 1, -1).astype(np.int32)
-    entered = base[:, None] + sign[:, None] * k.astype(np.int32)[None, :]
-    other = np.floor(np.float32(o_other) + t * d_other.astype(np.float32)[:, None]).astype(np.int32)
-    # Rounding can put a crossing right at the border on the outside; drop those.
-    valid &= (other >= 0) & (other < size_other) & (entered >= 0) & (entered < size)
-    return entered[valid], other[valid]
+
+def _query_max(table: list[np.ndarray], lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Maximum of ``values[lo:hi]`` per query (``hi > lo``)."""
+    k = np.log2(hi - lo).astype(np.int64)  # floor: the largest power of two not above the length
+    out = np.empty(len(lo), dtype=table[0].dtype)
+    for level in np.unique(k):
+        sel = k == level
+        t = table[int(level)]
+        out[sel] = np.maximum(t[lo[sel]], t[hi[sel] - (1 << int(level))])
+    return out
+
+
+@functools.lru_cache(maxsize=8)
+def _cell_geometry(
+    r0: float, c0: float, h: int, w: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Per cell (flat index, cells touching the origin left out): the flat index, its box
+    ``(row0, row1, col0, col1)`` relative to the origin, the azimuth interval ``(lo, hi)`` it
+    subtends and the distances of its nearest point and farthest corner."""
+    rows, cols = np.divmod(np.arange(h * w), w)
+    box = np.stack([rows - r0, rows + 1 - r0, cols - c0, cols + 1 - c0], axis=-1).astype(np.float64)
+    near = np.hypot(np.clip(0.0, box[:, 0], box[:, 1]), np.clip(0.0, box[:, 2], box[:, 3]))
+    away = np.flatnonzero(near > 0)
+    box, near = box[away], near[away]
+    corner_r, corner_c = box[:, [0, 0, 1, 1]], box[:, [2, 3, 2, 3]]
+    centre = np.arctan2(0.5 * (box[:, 2] + box[:, 3]), 0.5 * (box[:, 0] + box[:, 1]))
+    # Corner azimuths unwrapped next to the centre's by whole turns (exact: a corner on a ray's
+    # line gives that ray's azimuth, so the open interval leaves the ray out).
+    corner = np.arctan2(corner_c, corner_r)
+    corner = corner + 2 * np.pi * np.round((centre[:, None] - corner) / (2 * np.pi))
+    far = np.hypot(corner_r, corner_c).max(axis=1)
+    for a in (away, box, near, far):
+        a.setflags(write=False)
+    return away, box, corner.min(axis=1), corner.max(axis=1), near, far
+
+
+def _entry(ux: np.ndarray, uy: np.ndarray, box: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Entry and exit distances of unit directions ``(ux, uy)`` from the origin into boxes
+    ``(..., 4)`` = ``(x0, x1, y0, y1)`` (slab method); ``inf`` entry where the line misses."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ix = np.where(ux != 0, 1.0 / ux, np.inf)
+        iy = np.where(uy != 0, 1.0 / uy, np.inf)
+        tx0, tx1 = box[:, 0] * ix, box[:, 1] * ix
+        ty0, ty1 = box[:, 2] * iy, box[:, 3] * iy
+        tx0 = np.where(ux != 0, tx0, np.where((box[:, 0] < 0) & (box[:, 1] > 0), -np.inf, np.inf))
+        tx1 = np.where(ux != 0, tx1, np.where((box[:, 0] < 0) & (box[:, 1] > 0), np.inf, -np.inf))
+        ty0 = np.where(uy != 0, ty0, np.where((box[:, 2] < 0) & (box[:, 3] > 0), -np.inf, np.inf))
+        ty1 = np.where(uy != 0, ty1, np.where((box[:, 2] < 0) & (box[:, 3] > 0), np.inf, -np.inf))
+    t_in = np.maximum(np.minimum(tx0, tx1), np.minimum(ty0, ty1))
+    t_out = np.minimum(np.maximum(tx0, tx1), np.maximum(ty0, ty1))
+    return t_in, t_out
 
 
 def ray_cells(
@@ -57,9 +96,8 @@ def ray_cells(
 ) -> np.ndarray:
     """Flat indices of every cell crossed by rays ``origin + t (end - origin)``, ``0 < t < t_end``.
 
-    Exact grid traversal: a ray enters a new cell exactly where it crosses a grid line, so the
-    cells a ray crosses are its start cell plus the cells entered at each line crossing; those are
-    computed for all rays at once (no per-step Python loop).
+    The cells of an exact grid traversal of every ray, united (module docstring), plus the cell
+    holding the origin.
 
     Args:
         origin_rc: continuous ``(row, col)`` of the ray origin; must lie inside the grid.
@@ -68,28 +106,85 @@ def ray_cells(
         grid_shape: ``(H, W)``.
 
     Returns:
-        1-D int64 flat indices into ``H × W`` (with repetitions), inside the grid only.
+        1-D int64 flat indices into ``H × W``, unique and sorted, inside the grid only.
     """
     h, w = grid_shape
     r0, c0 = float(origin_rc[0]), float(origin_rc[1])
     if not (0 <= r0 < h and 0 <= c0 < w):
         raise ShapeError(f"ray origin {origin_rc} lies outside the {h}x{w} grid")
     end_rc = np.asarray(end_rc, dtype=np.float64).reshape(-1, 2)
-    if end_rc.shape[0] == 0:
-        return np.zeros(0, dtype=np.int64)
+    t_end = np.broadcast_to(np.asarray(t_end, dtype=np.float64), (len(end_rc),))
     dr, dc = end_rc[:, 0] - r0, end_rc[:, 1] - c0
-    # Stop at the grid border: cells beyond it do not exist.
-    with np.errstate(divide="ignore", invalid="ignore"):
-        tr = np.where(dr > 0, (h - r0) / dr, np.where(dr < 0, -r0 / dr, np.inf))
-        tc = np.where(dc > 0, (w - c0) / dc, np.where(dc < 0, -c0 / dc, np.inf))
-    t_stop = np.minimum(np.asarray(t_end, dtype=np.float64), np.minimum(tr, tc))
-    col_e, row_o = _line_crossings(c0, dc, t_stop, r0, dr, w, h)
-    row_e, col_o = _line_crossings(r0, dr, t_stop, c0, dc, h, w)
-    # Start cell, nudged along each ray so that an origin on a cell corner picks the right cell.
+    length = np.hypot(dr, dc) * t_end
+    if len(end_rc) == 0:
+        return np.zeros(0, dtype=np.int64)
+    # The cells touching the origin that the rays start in: nudged along each ray, so that an
+    # origin on a grid line or corner picks the cells the rays leave into (one per sign pattern).
     eps = 1e-6
-    start = np.stack([np.floor(r0 + eps * np.sign(dr)), np.floor(c0 + eps * np.sign(dc))], axis=-1)
-    start = np.clip(start, 0, [h - 1, w - 1]).astype(np.int64)
-    idx_s = np.unique(start[:, 0] * w + start[:, 1])
-    return np.concatenate(
-        [idx_s, row_o.astype(np.int64) * w + col_e, row_e.astype(np.int64) * w + col_o]
+    marked = np.zeros(h * w, dtype=bool)
+    pattern = np.bincount(
+        (np.sign(dr) + 1).astype(np.int64) * 3 + (np.sign(dc) + 1).astype(np.int64), minlength=9
     )
+    for p in np.flatnonzero(pattern):
+        sr, sc = p // 3 - 1, p % 3 - 1
+        r = min(max(int(np.floor(r0 + eps * sr)), 0), h - 1)
+        c = min(max(int(np.floor(c0 + eps * sc)), 0), w - 1)
+        marked[r * w + c] = True
+    keep = (length > 0) & np.isfinite(length)
+    if not keep.any():
+        return np.flatnonzero(marked).astype(np.int64)
+    if not keep.all():
+        dr, dc, length = dr[keep], dc[keep], length[keep]
+    # A ray along a grid line through the origin lies on the border of its cells' intervals; it
+    # belongs to the cells on the line's upper side (the floor convention of the traversal).
+    for along, o_on, o_other, d_on, d_other, n_other in (
+        (0, r0, c0, dr, dc, w),
+        (1, c0, r0, dc, dr, h),
+    ):
+        if o_on != np.floor(o_on):
+            continue
+        for sign in (1.0, -1.0):
+            sel = (d_on == 0) & (np.sign(d_other) == sign) & keep
+            if not sel.any():
+                continue
+            reach = float(length[sel].max())
+            if sign > 0:
+                k = np.arange(np.floor(o_other) + 1, np.ceil(o_other + reach))
+                idx = k
+            else:
+                k = np.arange(np.ceil(o_other) - 1, np.floor(o_other - reach), -1)
+                idx = k - 1
+            idx = idx[(idx >= 0) & (idx < n_other)].astype(np.int64)
+            line = int(o_on)
+            marked[line * w + idx if along == 0 else idx * w + line] = True
+    # Cells beyond a ray's end are not crossed; those beyond the grid border are never asked.
+    phi = np.arctan2(dc, dr)
+    order = np.argsort(phi)
+    phi, length = phi[order], length[order]
+    dr, dc = dr[order], dc[order]
+    norm = np.hypot(dr, dc)
+    ur, uc = dr / norm, dc / norm
+    # Azimuths extended by a half turn on each side, so that every cell's interval is one run.
+    n_lo = int(np.searchsorted(phi, np.pi / 2, side="right"))
+    n_hi = int(np.searchsorted(phi, -np.pi / 2, side="left"))
+    src = np.concatenate([np.arange(n_lo, len(phi)), np.arange(len(phi)), np.arange(n_hi)])
+    phi_x = np.concatenate([phi[n_lo:] - 2 * np.pi, phi, phi[:n_hi] + 2 * np.pi])
+    len_x = length[src]
+    table = _range_max(len_x)
+    flat, box, a_lo, a_hi, d_near, d_far = _cell_geometry(r0, c0, h, w)
+    lo = np.searchsorted(phi_x, a_lo, side="right")
+    hi = np.searchsorted(phi_x, a_hi, side="left")
+    cand = np.flatnonzero(hi > lo)
+    longest = _query_max(table, lo[cand], hi[cand])
+    marked[flat[cand[longest > d_far[cand]]]] = True
+    cells = cand[(longest > d_near[cand]) & (longest <= d_far[cand])]
+    if len(cells):
+        # Undecided by the bounds: every ray of the interval longer than the nearest point, exactly.
+        n = hi[cells] - lo[cells]
+        pair = np.repeat(cells, n)
+        k = np.repeat(lo[cells] - np.concatenate([[0], np.cumsum(n)[:-1]]), n) + np.arange(n.sum())
+        long_enough = len_x[k] > d_near[pair]
+        pair, j = pair[long_enough], src[k[long_enough]]
+        t_in, t_out = _entry(ur[j], uc[j], box[pair])
+        marked[flat[pair[(t_in < t_out) & (t_in < length[j])]]] = True
+    return np.flatnonzero(marked).astype(np.int64)

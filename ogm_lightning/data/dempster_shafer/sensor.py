@@ -135,8 +135,12 @@ def evidential_grid(
         inside = (rc[:, 0] >= 0) & (rc[:, 0] < h) & (rc[:, 1] >= 0) & (rc[:, 1] < w)
         flat = rc[inside, 0] * w + rc[inside, 1]
         hit[flat] = True
+        # The highest priority per cell: the levels written in increasing order, each over the
+        # lower ones (one scatter per class instead of an unbuffered maximum per return).
         prio = np.zeros(h * w, dtype=np.int8)
-        np.maximum.at(prio, flat, _PRIORITY[codes[inside]])
+        p = _PRIORITY[codes[inside]]
+        for level in np.unique(p):
+            prio[flat[p == level]] = level
         labels_flat = _FROM_PRIORITY[prio]
     hit = hit.reshape(h, w)
     free = free.reshape(h, w) & ~hit

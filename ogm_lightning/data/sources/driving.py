@@ -177,18 +177,52 @@ def label_points(points: np.ndarray, boxes: np.ndarray, classes: np.ndarray) -> 
     """
     pts = np.asarray(points, dtype=np.float64)
     prio = np.full(len(pts), _PRIORITY[STATIC], dtype=np.int8)
-    for (cx, cy, cz, length, width, height, yaw), code in zip(boxes, classes):
-        dx, dy = pts[:, 0] - cx, pts[:, 1] - cy
-        near = dx * dx + dy * dy <= 0.25 * (length * length + width * width)
-        if not near.any():
-            continue
-        c, s = np.cos(yaw), np.sin(yaw)
-        lx = c * dx[near] + s * dy[near]
-        ly = -s * dx[near] + c * dy[near]
-        lz = pts[near, 2] - cz
-        inside = (np.abs(lx) <= length / 2) & (np.abs(ly) <= width / 2) & (np.abs(lz) <= height / 2)
-        idx = np.flatnonzero(near)[inside]
-        prio[idx] = np.maximum(prio[idx], _PRIORITY[int(code)])
+    boxes = np.asarray(boxes, dtype=np.float64).reshape(-1, 7)
+    if not len(boxes) or not len(pts):
+        return _FROM_PRIORITY[prio]
+    # Candidate (return, box) pairs from a coarse xy raster of the boxes' circumscribed squares:
+    # each raster cell lists the boxes over it; each return meets only its cell's boxes.
+    half = 0.5 * np.hypot(boxes[:, 3], boxes[:, 4])
+    lo_xy = boxes[:, :2] - half[:, None]
+    hi_xy = boxes[:, :2] + half[:, None]
+    origin = lo_xy.min(axis=0)
+    extent = hi_xy.max(axis=0) - origin
+    cell = max(1.0, float(np.sqrt(extent[0] * extent[1] / 65536.0)))
+    nx, ny = (np.floor(extent / cell).astype(np.int64) + 1).tolist()
+    i0 = np.floor((lo_xy - origin) / cell).astype(np.int64)
+    i1 = np.floor((hi_xy - origin) / cell).astype(np.int64)
+    span = i1 - i0 + 1
+    per_box = span[:, 0] * span[:, 1]
+    box_of = np.repeat(np.arange(len(boxes)), per_box)
+    k = np.arange(int(per_box.sum())) - np.repeat(np.cumsum(per_box) - per_box, per_box)
+    cx = i0[box_of, 0] + k // span[box_of, 1]
+    cy = i0[box_of, 1] + k % span[box_of, 1]
+    order = np.argsort(cx * ny + cy, kind="stable")
+    box_of = box_of[order]
+    count = np.bincount((cx * ny + cy)[order], minlength=nx * ny)
+    first = np.cumsum(count) - count
+    q = np.floor((pts[:, :2] - origin) / cell).astype(np.int64)
+    on = (q[:, 0] >= 0) & (q[:, 0] < nx) & (q[:, 1] >= 0) & (q[:, 1] < ny)
+    idx = np.flatnonzero(on)
+    key = q[idx, 0] * ny + q[idx, 1]
+    n = count[key]
+    idx, key, n = idx[n > 0], key[n > 0], n[n > 0]
+    if not len(idx):
+        return _FROM_PRIORITY[prio]
+    pt = np.repeat(idx, n)
+    j = box_of[np.repeat(first[key], n) + np.arange(int(n.sum())) - np.repeat(np.cumsum(n) - n, n)]
+    b = boxes[j]
+    dx, dy = pts[pt, 0] - b[:, 0], pts[pt, 1] - b[:, 1]
+    c, s = np.cos(b[:, 6]), np.sin(b[:, 6])
+    inside = (
+        (np.abs(c * dx + s * dy) <= b[:, 3] / 2)
+        & (np.abs(-s * dx + c * dy) <= b[:, 4] / 2)
+        & (np.abs(pts[pt, 2] - b[:, 2]) <= b[:, 5] / 2)
+    )
+    pt, level = pt[inside], _PRIORITY[np.asarray(classes, dtype=np.int64)[j[inside]]]
+    for v in np.unique(level):  # increasing: a higher priority overwrites a lower one
+        sel = pt[level == v]
+        prio[sel] = np.maximum(prio[sel], v)
     return _FROM_PRIORITY[prio]
 
 
