@@ -15,13 +15,19 @@ from helpers import TINY_MODEL
 sys.path.insert(0, str(Path(__file__).resolve().parent / "fixtures"))
 
 from driving_world import WALL_Y, World, se3, to_frame  # noqa: E402
-from make_av2 import make_av2  # noqa: E402
+from make_av2 import CUBOIDS, make_av2  # noqa: E402
 from make_kitti import make_kitti  # noqa: E402
 from make_nuscenes import make_nuscenes  # noqa: E402
 from make_waymo import make_waymo  # noqa: E402
 
 from ogm_lightning.channels import CHANNEL_INDEX, STORAGE_SCALE  # noqa: E402
-from ogm_lightning.data.dempster_shafer import PEDESTRIAN, STATIC, VEHICLE  # noqa: E402
+from ogm_lightning.data.dempster_shafer import (  # noqa: E402
+    CYCLIST,
+    LABEL_CODES,
+    PEDESTRIAN,
+    STATIC,
+    VEHICLE,
+)
 from ogm_lightning.data.format import load_manifest, open_split  # noqa: E402
 from ogm_lightning.data.sources import import_driving  # noqa: E402
 from ogm_lightning.data.sources.drive_import import READERS  # noqa: E402
@@ -197,8 +203,68 @@ def test_wall_stays_fixed_in_the_world(source: str, roots: dict[str, Path]) -> N
                 on_wall = np.abs(local[:, 1] - WALL_Y) < 0.05
                 assert on_wall.sum() >= 100 and np.median(d[on_wall]) < 0.05
                 continue
-            np.testing.assert_allclose(world_pts[:150], wall, atol=1e-4)
-            np.testing.assert_allclose(sw.points[:150], to_frame(truth_ego, wall), atol=1e-4)
+            tol = 1e-2 if source == "av2" else 1e-4  # av2 stores float16 coordinates
+            np.testing.assert_allclose(world_pts[:150], wall, atol=tol)
+            np.testing.assert_allclose(sw.points[:150], to_frame(truth_ego, wall), atol=tol)
+
+
+# Boxes each format annotates for the world's kinds: (class, size scale, z offset as a fraction of
+# the height). av2 splits a ridden bicycle into its BICYCLE and BICYCLIST cuboids; Waymo and KITTI
+# have no box for a parked bicycle.
+_AV2_CLASS = {"REGULAR_VEHICLE": "vehicle", "PEDESTRIAN": "pedestrian", "BICYCLIST": "cyclist"}
+TRUE_BOXES = {
+    "nuscenes": {
+        k: [(c, (1, 1, 1), 0.0)]
+        for k, c in [
+            ("vehicle", "vehicle"),
+            ("pedestrian", "pedestrian"),
+            ("cyclist", "cyclist"),
+            ("parked", "static"),
+        ]
+    },
+    "av2": {
+        kind: [
+            ("static" if kind == "parked" else _AV2_CLASS.get(cat, "cyclist"), scale, dz)
+            for cat, scale, dz in cuboids
+        ]
+        for kind, cuboids in CUBOIDS.items()
+    },
+    "waymo": {k: [(k, (1, 1, 1), 0.0)] for k in ("vehicle", "pedestrian", "cyclist")},
+    "kitti": {k: [(k, (1, 1, 1), 0.0)] for k in ("vehicle", "pedestrian", "cyclist")},
+}
+
+
+@pytest.mark.parametrize("source", list(MAKERS))
+def test_boxes_match_the_world(source: str, roots: dict[str, Path]) -> None:
+    """Every reader's ego-frame boxes against the fixture's own truth: centre to a cell, size,
+    yaw to 5 degrees (boxes at least 1 m long), class; with headings far from the world's x axis,
+    object yaws spread over the circle and rotated sensor mounts."""
+    cell = 1 / 3
+    for k, scene in enumerate(_scenes(source, roots[source])):
+        world = World(k)
+        picks = [0, 3, 7, 12]
+        for i, sw in zip(picks, scene.sweeps(picks)):
+            t = i * PERIOD[source]
+            ex, ey, eyaw = world.ego(t)
+            ego = se3(ex, ey, 1.73 if source == "kitti" else 0.0, eyaw)
+            want = []
+            for b in world.boxes(t):
+                for cls, scale, dz in TRUE_BOXES[source].get(b["kind"], []):
+                    c = b["centre"] + [0.0, 0.0, dz * b["size"][2]]
+                    want.append(
+                        (cls, to_frame(ego, c[None])[0], b["size"] * scale, b["yaw"] - eyaw)
+                    )
+            assert len(sw.boxes) == len(want), (source, k, i)
+            for cls, c, size, yaw in want:
+                j = int(np.argmin(np.linalg.norm(sw.boxes[:, :3] - c, axis=1)))
+                got = sw.boxes[j]
+                where = (source, k, i, cls)
+                assert np.linalg.norm(got[:3] - c) < cell, where
+                np.testing.assert_allclose(got[3:6], size, atol=1e-4, err_msg=str(where))
+                if size[0] >= 1.0:
+                    d = (got[6] - yaw + np.pi) % (2 * np.pi) - np.pi
+                    assert abs(d) < np.radians(5), (where, np.degrees(d))
+                assert sw.classes[j] == LABEL_CODES[cls], where
 
 
 # ---------------------------------------------------------------------------------------------
@@ -243,18 +309,24 @@ def test_converted_grids_put_classes_and_the_wall_in_place(
             ego = world.ego(t)
             grid_pose = se3(*ego[:2], 0.0, ego[2]) @ se3(sx, sy, 0.0, 0.0)
             frame = data[k, f]
-            for b in world.boxes(t):
-                ch = CHANNEL_INDEX[b["kind"]]
+            boxes = {b["kind"]: b for b in world.boxes(t)}
+            for b in boxes.values():
+                ch = CHANNEL_INDEX[b["class"]]
                 c = to_frame(grid_pose, b["centre"][None])[0]
                 r, col = _grid_cells(c[None, :2], size, cell)
-                # the box's returns carry its class in the cells around its centre
+                # the box's returns carry its class in the cells around its centre (a parked
+                # bicycle: static)
                 win = frame[ch, max(0, r[0] - 8) : r[0] + 9, max(0, col[0] - 8) : col[0] + 9]
                 assert (win > STORAGE_SCALE // 2).sum() >= 2, (source, k, f, b["kind"])
-            # no road-user class far from every box (or the ego footprint)
-            rows, cols = np.nonzero(frame[CHANNEL_INDEX["pedestrian"]] > STORAGE_SCALE // 2)
-            centres = np.stack([(cols + 0.5 - size / 2) * cell, (size / 2 - rows - 0.5) * cell], -1)
-            ped = to_frame(grid_pose, world.boxes(t)[1]["centre"][None])[0]
-            assert len(rows) and np.hypot(*(centres - ped[:2]).T).max() < 2.5
+            # no road-user class far from its boxes (or the ego footprint): the parked bicycle's
+            # cells (over 10 m from the cyclist) are not cyclist; fused cells trail a moving box
+            for kind, reach in (("pedestrian", 2.5), ("cyclist", 4.0)):
+                rows, cols = np.nonzero(frame[CHANNEL_INDEX[kind]] > STORAGE_SCALE // 2)
+                centres = np.stack(
+                    [(cols + 0.5 - size / 2) * cell, (size / 2 - rows - 0.5) * cell], -1
+                )
+                at = to_frame(grid_pose, boxes[kind]["centre"][None])[0]
+                assert len(rows) and np.hypot(*(centres - at[:2]).T).max() < reach, (source, kind)
             # the wall (static, fixed in the world) sits where the ego motion puts it
             rows, cols = np.nonzero(frame[CHANNEL_INDEX["static"]] > STORAGE_SCALE // 2)
             centres = np.stack(
@@ -267,7 +339,10 @@ def test_converted_grids_put_classes_and_the_wall_in_place(
             )
             start = se3(*world.start[:2], 0.0, world.start[2])
             local = to_frame(start, transform_points(grid_pose, centres))
-            assert len(rows) >= 20
+            for kind, reach in (("parked", 1.5), ("cyclist", 4.0)):  # static returns of bicycles
+                at = to_frame(start, boxes[kind]["centre"][None])[0]
+                local = local[np.hypot(*(local[:, :2] - at[:2]).T) > reach]
+            assert len(local) >= 20
             assert np.mean(np.abs(local[:, 1] - WALL_Y) < 1.0) > 0.9, (source, k, f)
 
 

@@ -27,16 +27,18 @@ from typing import Any
 
 import numpy as np
 
-from ogm_lightning.data.sources.driving import DrivingScene, Sweep, class_codes
+from ogm_lightning.data.dempster_shafer.labels import LABEL_CODES
+from ogm_lightning.data.sources.driving import DrivingScene, Sweep, class_codes, load_card
 from ogm_lightning.data.sources.rigid import (
     check_ego_rotation,
     check_rotation,
+    quaternion_matrices,
     quaternion_matrix,
     rigid,
 )
 from ogm_lightning.errors import DataError
 
-__all__ = ["POSE_TOLERANCE_NS", "AV2Log", "find_av2_logs", "read_av2"]
+__all__ = ["POSE_TOLERANCE_NS", "AV2Log", "find_av2_logs", "read_av2", "ridden"]
 
 POSE_TOLERANCE_NS = 10_000_000
 """Largest distance in ns between a sweep and the ego pose used for it (poses come at the sweep
@@ -57,6 +59,55 @@ _BOX_COLUMNS = (
     "ty_m",
     "tz_m",
 )
+
+
+def _rectangles_overlap(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Whether boxes ``a`` and ``b`` ``(P, 7)`` ``(cx, cy, cz, l, w, h, yaw)`` overlap pairwise:
+    their bird's-eye rectangles intersect (separating axes) and their heights overlap."""
+    ua = np.stack([np.cos(a[:, 6]), np.sin(a[:, 6])], -1)
+    ub = np.stack([np.cos(b[:, 6]), np.sin(b[:, 6])], -1)
+    va, vb = ua[:, ::-1] * [-1, 1], ub[:, ::-1] * [-1, 1]
+    d = b[:, :2] - a[:, :2]
+    apart = np.zeros(len(a), dtype=bool)
+    for n in (ua, va, ub, vb):
+        ra = 0.5 * (a[:, 3] * np.abs((ua * n).sum(1)) + a[:, 4] * np.abs((va * n).sum(1)))
+        rb = 0.5 * (b[:, 3] * np.abs((ub * n).sum(1)) + b[:, 4] * np.abs((vb * n).sum(1)))
+        apart |= np.abs((d * n).sum(1)) > ra + rb
+    return ~apart & (np.abs(b[:, 2] - a[:, 2]) <= 0.5 * (a[:, 5] + b[:, 5]))
+
+
+def ridden(
+    boxes: np.ndarray,
+    categories: np.ndarray,
+    timestamps: np.ndarray,
+    riders: Mapping[str, Sequence[str]],
+) -> np.ndarray:
+    """``(M,)`` bool: the device cuboids (categories that are keys of ``riders``) that a cuboid of
+    one of their rider categories overlaps at the same timestamp (:func:`_rectangles_overlap`).
+
+    Args:
+        boxes: ``(M, 7)`` ``(cx, cy, cz, length, width, height, yaw)`` cuboids.
+        categories: ``(M,)`` category names.
+        timestamps: ``(M,)`` int timestamps.
+        riders: device category -> rider categories.
+    """
+    cats = np.asarray(categories).astype(str)
+    ts = np.asarray(timestamps, dtype=np.int64)
+    out = np.zeros(len(cats), dtype=bool)
+    for device, rider_cats in riders.items():
+        dev = np.flatnonzero(cats == device)
+        rid = np.flatnonzero(np.isin(cats, list(rider_cats)))
+        if not len(dev) or not len(rid):
+            continue
+        rid = rid[np.argsort(ts[rid], kind="stable")]
+        lo = np.searchsorted(ts[rid], ts[dev], side="left")
+        hi = np.searchsorted(ts[rid], ts[dev], side="right")
+        n = hi - lo
+        pair_dev = np.repeat(dev, n)
+        pair_rid = rid[np.repeat(lo - np.cumsum(n) + n, n) + np.arange(int(n.sum()))]
+        hit = _rectangles_overlap(boxes[pair_dev], boxes[pair_rid])
+        out[pair_dev[hit]] = True
+    return out
 
 
 def read_feather_columns(path: Path, columns: Sequence[str]) -> dict[str, np.ndarray]:
@@ -136,20 +187,23 @@ class AV2Log(DrivingScene):
             ann_path = self.log_dir / "annotations.feather"
             a = read_feather_columns(ann_path, _BOX_COLUMNS)
             codes = class_codes(a["category"], self.class_map, where=str(ann_path))
-            yaw = np.empty(len(codes))
-            for i in range(len(codes)):
-                r = quaternion_matrix(
-                    [a["qw"][i], a["qx"][i], a["qy"][i], a["qz"][i]], where=f"{ann_path} row {i}"
-                )
-                yaw[i] = np.arctan2(r[1, 0], r[0, 0])
+            quats = np.stack([a["qw"], a["qx"], a["qy"], a["qz"]], axis=1)
+            r = quaternion_matrices(quats, where=str(ann_path))
+            yaw = np.arctan2(r[:, 1, 0], r[:, 0, 0])
             arr = np.stack(
                 [a["tx_m"], a["ty_m"], a["tz_m"], a["length_m"], a["width_m"], a["height_m"], yaw],
                 axis=1,
             ).astype(np.float64)
+            card = load_card("av2")
+            cats = np.asarray(a["category"]).astype(str)
+            with_rider = ridden(arr, cats, a["timestamp_ns"], card["riders"])
+            for device, cls in card["unridden"].items():
+                codes[(cats == device) & ~with_rider] = LABEL_CODES[cls]
             ts = a["timestamp_ns"].astype(np.int64)
-            for t in np.unique(ts):
-                sel = ts == t
-                boxes[int(t)] = (arr[sel], codes[sel])
+            order = np.argsort(ts, kind="stable")
+            stamps, first = np.unique(ts[order], return_index=True)
+            for t, rows in zip(stamps, np.split(order, first[1:])):
+                boxes[int(t)] = (arr[rows], codes[rows])
         self._cache = {"poses": p, "pose_path": pose_path, "sensor": sensor, "boxes": boxes}
         return self._cache
 

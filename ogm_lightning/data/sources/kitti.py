@@ -122,8 +122,18 @@ def _read_tracklets(
     return frames
 
 
+def _frame_number(path: Path) -> int:
+    if not path.stem.isdigit():
+        raise DataError(
+            f"{path}: KITTI files are named by frame number (<frame:010d>{path.suffix})"
+        )
+    return int(path.stem)
+
+
 class KittiDrive(DrivingScene):
-    """One KITTI raw drive folder."""
+    """One KITTI raw drive folder. Sweeps, OXTS packets, timestamp lines and tracklet poses are
+    paired by frame number, so a dropped frame is a gap in the sweep times (the conversion cuts
+    the recording there)."""
 
     def __init__(self, drive: Path, class_map: Mapping[str, str]) -> None:
         self.drive = Path(drive)
@@ -132,49 +142,65 @@ class KittiDrive(DrivingScene):
         self.class_map = dict(class_map)
         self.annotated = (self.drive / "tracklet_labels.xml").is_file()
         data = self.drive / "velodyne_points" / "data"
-        self._bins = sorted(data.glob("*.bin")) if data.is_dir() else []
-        if not self._bins:
+        bins = sorted(data.glob("*.bin")) if data.is_dir() else []
+        if not bins:
             raise DataError(f"{data}: empty drive (no .bin Velodyne sweeps)")
-        self._oxts = sorted((self.drive / "oxts" / "data").glob("*.txt"))
-        if len(self._oxts) != len(self._bins):
+        self._bins = bins
+        self._frames = [_frame_number(p) for p in bins]
+        oxts = self.drive / "oxts" / "data"
+        self._oxts = {
+            _frame_number(p): p for p in (sorted(oxts.glob("*.txt")) if oxts.is_dir() else [])
+        }
+        missing = [f for f in self._frames if f not in self._oxts]
+        if missing:
             raise DataError(
-                f"{self.drive / 'oxts' / 'data'}: {len(self._oxts)} OXTS packets for "
-                f"{len(self._bins)} Velodyne sweeps (one per sweep expected)"
+                f"{oxts}: no OXTS packet for Velodyne frames {missing[:5]} (of {len(missing)}); "
+                "each sweep needs the packet of its frame number"
             )
         self._calib = self.drive.parent / "calib_imu_to_velo.txt"
         self._cache: dict | None = None
 
     def times(self) -> np.ndarray:
+        """Sweep times: line ``n`` (from 0) of ``timestamps.txt`` is frame ``n``'s time; a dropped
+        frame's line may be blank."""
         path = self.drive / "velodyne_points" / "timestamps.txt"
         if not path.is_file():
             raise DataError(f"{path}: missing sweep timestamps")
-        lines = [ln for ln in path.read_text().splitlines() if ln.strip()]
-        if len(lines) != len(self._bins):
-            raise DataError(f"{path}: {len(lines)} timestamps for {len(self._bins)} sweeps")
-        return np.array([_parse_time(ln, f"{path} line {i + 1}") for i, ln in enumerate(lines)])
+        lines = path.read_text().splitlines()
+        out = []
+        for f in self._frames:
+            if f >= len(lines) or not lines[f].strip():
+                raise DataError(
+                    f"{path}: no timestamp for Velodyne frame {f} (line {f + 1}; the file has "
+                    f"{len(lines)} lines)"
+                )
+            out.append(_parse_time(lines[f], f"{path} line {f + 1}"))
+        return np.array(out)
 
     def _tables(self) -> dict:
         if self._cache is None:
             velo_from_imu = _read_calib(self._calib)
-            packets = []
-            for p in self._oxts:
+            first = min(self._oxts)  # the world origin: the drive's first GPS fix
+            packets = {}
+            for f in sorted({first, *self._frames}):
+                p = self._oxts[f]
                 try:
                     vals = np.array([float(v) for v in p.read_text().split()])
                 except ValueError:
                     raise DataError(f"{p}: an OXTS packet must be 30 numbers") from None
                 if vals.size != 30 or not np.isfinite(vals[:6]).all():
                     raise DataError(f"{p}: an OXTS packet must be 30 numbers, got {vals.size}")
-                packets.append(vals)
-            scale = np.cos(packets[0][0] * np.pi / 180.0)
+                packets[f] = vals
+            scale = np.cos(packets[first][0] * np.pi / 180.0)
             imu_from_velo = invert(velo_from_imu)
-            origin = oxts_pose(packets[0], scale)[:3, 3]  # the world origin: the first GPS fix
-            poses = []
-            for p, pk in zip(self._oxts, packets):
-                m = oxts_pose(pk, scale)
+            origin = oxts_pose(packets[first], scale)[:3, 3]
+            poses = {}
+            for f in self._frames:
+                m = oxts_pose(packets[f], scale)
                 m[:3, 3] -= origin
                 m = m @ imu_from_velo
-                check_ego_rotation(m[:3, :3], where=str(p))
-                poses.append(m)
+                check_ego_rotation(m[:3, :3], where=str(self._oxts[f]))
+                poses[f] = m
             tracks = (
                 _read_tracklets(self.drive / "tracklet_labels.xml", self.class_map)
                 if self.annotated
@@ -194,13 +220,13 @@ class KittiDrive(DrivingScene):
                     "return; corrupt or truncated"
                 )
             raw = np.fromfile(path, dtype="<f4")
-            frame = int(path.stem) if path.stem.isdigit() else i
+            frame = self._frames[i]
             boxes, cats = tab["tracks"].get(frame, ([], []))
             codes = class_codes(cats, self.class_map, where=str(self.drive / "tracklet_labels.xml"))
             yield Sweep(
                 raw.reshape(-1, 4)[:, :3].astype(np.float64),
                 np.zeros(3),
-                tab["poses"][i],
+                tab["poses"][frame],
                 np.array(boxes, dtype=np.float64).reshape(-1, 7),
                 codes,
                 str(path),

@@ -30,7 +30,8 @@ from typing import Any
 
 import numpy as np
 
-from ogm_lightning.data.sources.driving import DrivingScene, Sweep, class_codes
+from ogm_lightning.data.dempster_shafer.labels import LABEL_CODES
+from ogm_lightning.data.sources.driving import DrivingScene, Sweep, class_codes, load_card
 from ogm_lightning.data.sources.rigid import (
     check_ego_rotation,
     check_rotation,
@@ -83,10 +84,18 @@ def _pose(rec: Mapping[str, Any], where: str, *, ego: bool) -> np.ndarray:
     w = f"{where} record {rec.get('token', '?')!r}"
     r = quaternion_matrix(_field(rec, "rotation", where), where=f"{w} 'rotation'")
     r = check_ego_rotation(r, where=w) if ego else check_rotation(r, where=w)
-    t = np.asarray(_field(rec, "translation", where), dtype=np.float64)
-    if t.shape != (3,) or not np.isfinite(t).all():
-        raise DataError(f"{w}: 'translation' should be 3 finite numbers (metres), got {t!r}")
+    t = _numbers(_field(rec, "translation", where), 3, f"{w} 'translation' (metres)")
     return rigid(r, t)
+
+
+def _numbers(value: Any, n: int, where: str) -> np.ndarray:
+    try:
+        v = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        v = np.zeros(0)
+    if v.shape != (n,) or not np.isfinite(v).all():
+        raise DataError(f"{where}: expected {n} finite numbers, got {value!r}")
+    return v
 
 
 class NuScenesScene(DrivingScene):
@@ -98,12 +107,12 @@ class NuScenesScene(DrivingScene):
         where: str,
         root: Path,
         sweeps: list[tuple[str, int, np.ndarray, np.ndarray]],
-        tracks: list[tuple[int, list[tuple[float, np.ndarray, np.ndarray, np.ndarray]]]],
+        tracks: list[list[tuple[float, np.ndarray, np.ndarray, np.ndarray, int]]],
         annotated: bool,
     ) -> None:
         self.name, self.where, self.root = name, where, root
         self._sweeps = sweeps  # (filename, timestamp µs, world_from_ego, ego_from_sensor)
-        self._tracks = tracks  # (code, [(t s, centre, size lwh, quaternion)])
+        self._tracks = tracks  # per instance [(t s, centre, size lwh, quaternion, code)]
         self.annotated = annotated
 
     def times(self) -> np.ndarray:
@@ -113,17 +122,18 @@ class NuScenesScene(DrivingScene):
         """Ego-frame boxes ``(M, 7)`` and codes at time ``t`` s (interpolated, module docstring)."""
         ego_from_world = invert(world_from_ego)
         out, codes = [], []
-        for code, anns in self._tracks:
+        for anns in self._tracks:
             times = [a[0] for a in anns]
             k = int(np.searchsorted(times, t, side="right")) - 1
             if k < 0 and abs(times[0] - t) < 1e-4:
                 k = 0
             if k < 0 or (k == len(anns) - 1 and t - times[-1] > 1e-4):
                 continue
+            code = anns[k][4]
             if k == len(anns) - 1:
-                c, size, q = anns[k][1:]
+                c, size, q = anns[k][1:4]
             else:
-                (t0, c0, s0, q0), (t1, c1, s1, q1) = anns[k], anns[k + 1]
+                (t0, c0, s0, q0, _), (t1, c1, s1, q1, _) = anns[k], anns[k + 1]
                 if t1 - t0 > MAX_ANNOTATION_GAP:
                     if t - t0 > 1e-4:
                         continue
@@ -186,6 +196,11 @@ def read_nuscenes(
     if not tdir.is_dir():
         raise DataError(f"{tdir}: no nuScenes table folder (is --version {version!r} right?)")
     t = {name: _load_table(tdir / f"{name}.json") for name in _TABLES}
+    # attributes (cycle.with_rider / cycle.without_rider) where the version has the table
+    attr_path = tdir / "attribute.json"
+    attrs = _load_table(attr_path) if attr_path.is_file() else []
+    attr_names = {r["token"]: str(r.get("name", "")) for r in attrs}
+    unridden = load_card("nuscenes")["unridden"]
     where = {name: str(tdir / f"{name}.json") for name in _TABLES}
     by_token = {name: {r["token"]: r for r in t[name]} for name in _TABLES}
     lidar_sensors = {r["token"] for r in t["sensor"] if r.get("channel") == channel}
@@ -254,21 +269,27 @@ def read_nuscenes(
                 raise DataError(f"{where['sample']}: 'next' points at unknown token {s_tok!r}")
             samples.append(s)
             s_tok = "" if s_tok == last else s.get("next", "")
-        per_instance: dict[str, list[tuple[float, np.ndarray, np.ndarray, np.ndarray]]] = (
+        per_instance: dict[str, list[tuple[float, np.ndarray, np.ndarray, np.ndarray, bool]]] = (
             defaultdict(list)
         )
         for s in samples:
             for a in anns_of_sample.get(s["token"], []):
                 aw = f"{where['sample_annotation']} record {a['token']!r}"
-                w, length, h = (float(v) for v in _field(a, "size", aw))
+                size = _numbers(_field(a, "size", aw), 3, f"{aw} 'size' (width, length, height)")
+                if (size <= 0).any():
+                    raise DataError(f"{aw}: 'size' should be positive metres, got {size.tolist()}")
+                w, length, h = size
+                centre = _numbers(_field(a, "translation", aw), 3, f"{aw} 'translation' (metres)")
                 q = np.asarray(_field(a, "rotation", aw), dtype=np.float64)
                 quaternion_matrix(q, where=f"{aw} 'rotation'")
+                names = {attr_names.get(tok, "") for tok in a.get("attribute_tokens") or []}
                 per_instance[str(_field(a, "instance_token", aw))].append(
                     (
                         int(s["timestamp"]) * 1e-6,
-                        np.asarray(_field(a, "translation", aw), dtype=np.float64),
+                        centre,
                         np.array([length, w, h]),
                         q,
+                        "cycle.without_rider" in names,
                     )
                 )
         cats = []
@@ -282,10 +303,15 @@ def read_nuscenes(
                 )
             cats.append(str(crec["name"]))
         codes = class_codes(cats, class_map, where=f"{where['category']} (scene {name!r})")
-        tracks = [
-            (int(c), sorted(anns, key=lambda a: a[0]))
-            for c, anns in zip(codes, per_instance.values())
-        ]
+        tracks = []
+        for cat, code, anns in zip(cats, codes, per_instance.values()):
+            parked = LABEL_CODES[unridden[cat]] if cat in unridden else int(code)
+            tracks.append(
+                [
+                    (t, c, sz, q, parked if no_rider else int(code))
+                    for t, c, sz, q, no_rider in sorted(anns, key=lambda a: a[0])
+                ]
+            )
         annotated = bool(t["sample_annotation"])
         chain = f"{where['sample_data']} ({channel} chain of scene {name!r})"
         out.append(NuScenesScene(name, chain, root, sweeps, tracks, annotated))

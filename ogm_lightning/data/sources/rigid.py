@@ -27,6 +27,7 @@ __all__ = [
     "check_ego_rotation",
     "check_rotation",
     "invert",
+    "quaternion_matrices",
     "quaternion_matrix",
     "rigid",
     "se2_of",
@@ -68,6 +69,36 @@ def quaternion_matrix(q: np.ndarray | list | tuple, *, where: str) -> np.ndarray
             [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
             [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
         ]
+    )
+
+
+def quaternion_matrices(q: np.ndarray, *, where: str) -> np.ndarray:
+    """Rotation matrices ``(N, 3, 3)`` of unit quaternions ``(N, 4)`` ``(w, x, y, z)``, built at
+    once for a whole table (the matrices of :func:`quaternion_matrix`).
+
+    Raises:
+        DataError: not ``(N, 4)`` finite numbers, or a row that is not a unit quaternion (names
+            ``where`` and the first bad row).
+    """
+    q = np.asarray(q, dtype=np.float64)
+    if q.ndim != 2 or q.shape[1] != 4:
+        raise DataError(f"{where}: expected quaternions (N, 4) = (w, x, y, z), got {q.shape}")
+    n = np.linalg.norm(q, axis=1)
+    bad = ~np.isfinite(q).all(axis=1) | (np.abs(n - 1.0) > QUATERNION_TOLERANCE)
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise DataError(
+            f"{where} row {i}: quaternion {q[i].tolist()} has norm {n[i]:.6g}; expected a unit "
+            "quaternion (w, x, y, z)"
+        )
+    w, x, y, z = (q / n[:, None]).T
+    return np.stack(
+        [
+            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+            np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+            np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
+        ],
+        axis=1,
     )
 
 
