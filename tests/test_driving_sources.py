@@ -707,3 +707,102 @@ def test_nuscenes_boxes_match_the_devkit(roots: dict[str, Path]) -> None:
         np.testing.assert_allclose(
             np.array(ours), np.array(theirs), atol=1e-6, err_msg=f"sweep {i}"
         )
+
+
+# ---------------------------------------------------------------------------------------------
+# Waymo per-pixel poses, KITTI dropped frames, malformed records
+# ---------------------------------------------------------------------------------------------
+
+
+def test_waymo_rolling_shutter_correction(tmp_path: Path) -> None:
+    """At 15 m/s, with each column captured at its own time in the spin: with the per-pixel poses
+    the returns land on the world's points (pixel quantisation only); without them they are off
+    by up to speed x half a spin (0.75 m)."""
+    import shutil
+
+    from scipy.spatial import cKDTree
+
+    root = make_waymo(tmp_path / "w", segments=1, frames=6, rolling_shutter=True, speed=15.0)
+    world = World(0, speed=15.0)
+
+    def errors() -> tuple[list[np.ndarray], list[np.ndarray]]:
+        (scene,) = _scenes("waymo", root)
+        d, pts = [], []
+        for i, sw in zip((0, 5), scene.sweeps([0, 5])):
+            truth = np.concatenate(list(world.points(i * 0.1, i).values()))
+            d.append(cKDTree(truth).query(transform_points(sw.ego_pose, sw.points))[0])
+            pts.append(sw.points)
+        return d, pts
+
+    with_pose, a = errors()
+    shutil.rmtree(root / "training" / "lidar_pose")
+    without, b = errors()
+    for dw, dn, pa, pb in zip(with_pose, without, a, b):
+        assert np.percentile(dw, 95) < 0.07 and np.median(dw) < 0.03
+        assert np.percentile(dn, 95) > 0.4
+        shift = np.linalg.norm(pa - pb, axis=1)
+        assert 0.6 < shift.max() <= 15.0 * 0.05 + 0.01
+
+
+def test_kitti_dropped_frames_cut_the_recording(tmp_path: Path) -> None:
+    """Frames 5-8 lack their Velodyne files and timestamp lines (as drive 0009's 177-180): the
+    drive converts, poses and tracklets are taken by frame number, and the gap cuts it in two."""
+    root = make_kitti(tmp_path / "k", drives=1, sweeps=16, dropped=(5, 6, 7, 8))
+    (scene,) = _scenes("kitti", root)
+    times = scene.times()
+    assert len(times) == 12
+    world = World(0)
+    frames = [0, 1, 2, 3, 4, 9, 10, 11, 12, 13, 14, 15]
+    first = next(scene.sweeps([0])).ego_pose
+    for j, sw in zip(range(12), scene.sweeps(range(12))):
+        t = frames[j] * 0.1037
+        ex, ey, eyaw = world.ego(t)
+        assert abs(times[j] - times[0] - t) < 1e-5
+        want = se3(ex, ey, 1.73, eyaw)
+        got = sw.ego_pose.copy()
+        got[:3, 3] += se3(*world.ego(0.0)[:2], 1.73, 0.0)[:3, 3] - first[:3, 3]
+        np.testing.assert_allclose(got, want, atol=1e-4)  # OXTS lat / lon: 12 digits
+        car = to_frame(want, world.boxes(t)[0]["centre"][None])[0]
+        assert np.linalg.norm(sw.boxes[:, :3] - car, axis=1).min() < 1e-3
+    segs = frame_segments(times, 0.1, where=scene.where)
+    assert [len(s) for s in segs] == [5, 7]
+
+
+def test_malformed_records_give_one_message(tmp_path: Path, capsys) -> None:
+    base = [
+        "--no-progress",
+        "--workers",
+        "0",
+        "--fractions",
+        "train=1",
+        "--grid-size",
+        "16",
+        "--window",
+        "2",
+    ]
+    for field, value, message in (
+        ("size", [1.8, 4.2], r"'size' \(width, length, height\): expected 3 finite numbers"),
+        ("translation", [100.0, 50.0], r"'translation' \(metres\): expected 3 finite numbers"),
+        ("size", [1.8, -4.2, 1.5], r"'size' should be positive"),
+    ):
+        root = make_nuscenes(tmp_path / f"n-{field}-{len(value)}", scenes=1, duration=0.5)
+        table = root / "v1.0-mini" / "sample_annotation.json"
+        rows = json.loads(table.read_text())
+        rows[1][field] = value
+        table.write_text(json.dumps(rows))
+        rc, err = _cli(
+            ["prepare", "nuscenes", str(root), "--out", str(tmp_path / "o"), *base], capsys
+        )
+        assert rc == 2 and "Traceback" not in err and len(err.strip().splitlines()) == 1, err
+        import re
+
+        assert re.search(message, err) and "sample_annotation.json" in err, err
+    # a Waymo file with an intact footer and a corrupt data page
+    root = make_waymo(tmp_path / "wc", segments=1, frames=3)
+    lidar = next((root / "training" / "lidar").iterdir())
+    raw = bytearray(lidar.read_bytes())
+    raw[200:4200] = bytes(4000)
+    lidar.write_bytes(bytes(raw))
+    rc, err = _cli(["prepare", "waymo", str(root), "--out", str(tmp_path / "ow"), *base], capsys)
+    assert rc == 2 and "Traceback" not in err and "corrupt Parquet data" in err, err
+    assert lidar.name in err

@@ -56,12 +56,37 @@ _LASER = "key.laser_name"
 _RI = "[LiDARComponent].range_image_return1"
 _CAL = "[LiDARCalibrationComponent]"
 _POSE = "[VehiclePoseComponent].world_from_vehicle.transform"
+_PP = "[LiDARPoseComponent].range_image_return1"
 _BOX = "[LiDARBoxComponent]"
 _COMPONENTS = ("lidar", "lidar_calibration", "vehicle_pose")
 
 
+def _zyx(roll: np.ndarray, pitch: np.ndarray, yaw: np.ndarray) -> np.ndarray:
+    """Rotations ``(N, 3, 3)`` ``Rz(yaw) Ry(pitch) Rx(roll)`` (the per-pixel pose's 3-2-1 Euler)."""
+    cr, sr, cp, sp, cy, sy = (
+        np.cos(roll),
+        np.sin(roll),
+        np.cos(pitch),
+        np.sin(pitch),
+        np.cos(yaw),
+        np.sin(yaw),
+    )
+    return np.stack(
+        [
+            np.stack([cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr], -1),
+            np.stack([sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr], -1),
+            np.stack([-sp, cp * sr, cp * cr], -1),
+        ],
+        axis=1,
+    )
+
+
 def range_image_points(
-    range_image: np.ndarray, extrinsic: np.ndarray, inclinations: np.ndarray
+    range_image: np.ndarray,
+    extrinsic: np.ndarray,
+    inclinations: np.ndarray,
+    pixel_pose: np.ndarray | None = None,
+    frame_pose: np.ndarray | None = None,
 ) -> np.ndarray:
     """Vehicle-frame points ``(N, 3)`` of the valid pixels (range > 0) of a range image.
 
@@ -69,6 +94,10 @@ def range_image_points(
         range_image: ``(H, W)`` ranges in metres (or ``(H, W, C)``, channel 0 is the range).
         extrinsic: ``(4, 4)`` ``vehicle_from_lidar``.
         inclinations: ``(H,)`` beam inclinations in radians, ascending (the calibration's order).
+        pixel_pose: optional ``(H, W, 6)`` per-pixel ``world_from_vehicle`` at each pixel's capture
+            time (roll, pitch, yaw in radians, x, y, z in metres): each point is mapped to the
+            world by its pixel's pose and back by ``frame_pose`` (rolling-shutter correction).
+        frame_pose: ``(4, 4)`` ``world_from_vehicle`` at the frame time (with ``pixel_pose``).
     """
     r = np.asarray(range_image, dtype=np.float64)
     if r.ndim == 3:
@@ -83,7 +112,14 @@ def range_image_points(
     local = np.stack(
         [rng * np.cos(i) * np.cos(a), rng * np.cos(i) * np.sin(a), rng * np.sin(i)], axis=-1
     )
-    return local @ extrinsic[:3, :3].T + extrinsic[:3, 3]
+    pts = local @ extrinsic[:3, :3].T + extrinsic[:3, 3]
+    if pixel_pose is None:
+        return pts
+    pp = np.asarray(pixel_pose, dtype=np.float64)[rows, cols]
+    rot = _zyx(pp[:, 0], pp[:, 1], pp[:, 2])
+    world = np.einsum("nij,nj->ni", rot, pts) + pp[:, 3:6]
+    assert frame_pose is not None
+    return (world - frame_pose[:3, 3]) @ frame_pose[:3, :3]
 
 
 def _read(path: Path, columns: Sequence[str], *, required: bool = True) -> Any:
@@ -103,6 +139,23 @@ def _read(path: Path, columns: Sequence[str], *, required: bool = True) -> Any:
     if missing:
         raise DataError(f"{path}: missing columns {missing}")
     return pf
+
+
+def _load(pf: Any, path: Path, columns: Sequence[str], group: int | None = None) -> Any:
+    """The columns of a Parquet file (one row group, or all), as a pyarrow table.
+
+    Raises:
+        DataError: a corrupt page or column chunk (the footer read, the data did not).
+    """
+    import pyarrow as pa
+
+    try:
+        if group is None:
+            return pf.read(columns=list(columns))
+        return pf.read_row_group(group, columns=list(columns))
+    except (pa.ArrowException, OSError, ValueError) as e:
+        part = "" if group is None else f" (row group {group})"
+        raise DataError(f"{path}: corrupt Parquet data{part}: {e}") from None
 
 
 def _matrix(values: Any, where: str) -> np.ndarray:
@@ -128,7 +181,7 @@ class WaymoSegment(DrivingScene):
             pf = _read(self.lidar_path, (_TS, _LASER, f"{_RI}.values", f"{_RI}.shape"))
             rows = []  # (timestamp, row group, row)
             for g in range(pf.num_row_groups):
-                t = pf.read_row_group(g, columns=[_TS, _LASER])
+                t = _load(pf, self.lidar_path, [_TS, _LASER], g)
                 ts = t.column(_TS).to_numpy()
                 laser = t.column(_LASER).to_numpy()
                 rows += [(int(ts[k]), g, k) for k in np.flatnonzero(laser == TOP)]
@@ -145,6 +198,21 @@ class WaymoSegment(DrivingScene):
     def times(self) -> np.ndarray:
         return np.array([r[0] for r in self._lidar_index()["rows"]], dtype=np.float64) * 1e-6
 
+    def _pixel_pose_index(self) -> tuple[Any, dict[int, tuple[int, int]]] | None:
+        """The ``lidar_pose`` file and its TOP rows by timestamp (row group, row); ``None`` when
+        the segment has no per-pixel poses."""
+        path = self.split_dir / "lidar_pose" / f"{self.name}.parquet"
+        if not path.is_file():
+            return None
+        pf = _read(path, (_TS, _LASER, f"{_PP}.values", f"{_PP}.shape"))
+        index = {}
+        for g in range(pf.num_row_groups):
+            t = _load(pf, path, [_TS, _LASER], g)
+            ts, laser = t.column(_TS).to_numpy(), t.column(_LASER).to_numpy()
+            for k in np.flatnonzero(laser == TOP):
+                index[int(ts[k])] = (g, int(k))
+        return pf, index
+
     def _calibration(self) -> tuple[np.ndarray, np.ndarray]:
         path = self.split_dir / "lidar_calibration" / f"{self.name}.parquet"
         cols = [
@@ -155,7 +223,7 @@ class WaymoSegment(DrivingScene):
         ]
         pf = _read(path, cols)
         has_values = f"{_CAL}.beam_inclination.values" in pf.schema_arrow.names
-        t = pf.read(columns=cols + ([f"{_CAL}.beam_inclination.values"] if has_values else []))
+        t = _load(pf, path, cols + ([f"{_CAL}.beam_inclination.values"] if has_values else []))
         lasers = t.column(_LASER).to_numpy()
         rows = np.flatnonzero(lasers == TOP)
         if not len(rows):
@@ -174,7 +242,7 @@ class WaymoSegment(DrivingScene):
 
     def _poses(self) -> dict[int, np.ndarray]:
         path = self.split_dir / "vehicle_pose" / f"{self.name}.parquet"
-        t = _read(path, (_TS, _POSE)).read(columns=[_TS, _POSE])
+        t = _load(_read(path, (_TS, _POSE)), path, [_TS, _POSE])
         ts = t.column(_TS).to_numpy()
         mats = t.column(_POSE).to_pylist()
         return {int(s): _matrix(m, f"{path} row {i}") for i, (s, m) in enumerate(zip(ts, mats))}
@@ -199,7 +267,7 @@ class WaymoSegment(DrivingScene):
             ]
             + [f"{_BOX}.type"]
         )
-        t = _read(path, cols).read(columns=cols)
+        t = _load(_read(path, cols), path, cols)
         arr = np.stack([t.column(c).to_numpy().astype(np.float64) for c in cols[1:8]], axis=1)
         types = t.column(f"{_BOX}.type").to_numpy().astype(np.int64)
         bad = sorted({int(v) for v in types if int(v) not in WAYMO_TYPES})
@@ -210,18 +278,20 @@ class WaymoSegment(DrivingScene):
         return {int(s): (arr[ts == s], codes[ts == s]) for s in np.unique(ts)}
 
     def sweeps(self, indices: Sequence[int]) -> Iterator[Sweep]:
-        import pyarrow.parquet as pq
 
         rows = self._lidar_index()["rows"]
         extrinsic, incl = self._calibration()
         poses, boxes = self._poses(), self._boxes()
-        pf = pq.ParquetFile(self.lidar_path)
+        pf = _read(self.lidar_path, ())
         group, table = -1, None
         pose_path = self.split_dir / "vehicle_pose" / f"{self.name}.parquet"
+        pixel = self._pixel_pose_index()
+        pp_path = self.split_dir / "lidar_pose" / f"{self.name}.parquet"
+        pp_group, pp_table = -1, None
         for i in indices:
             ts, g, k = rows[i]
             if g != group:
-                table = pf.read_row_group(g, columns=[f"{_RI}.values", f"{_RI}.shape"])
+                table = _load(pf, self.lidar_path, [f"{_RI}.values", f"{_RI}.shape"], g)
                 group = g
             assert table is not None
             where = f"{self.lidar_path} range image at {ts} µs"
@@ -246,7 +316,31 @@ class WaymoSegment(DrivingScene):
             pose = poses[ts]
             check_ego_rotation(pose[:3, :3], where=f"{pose_path} at {ts} µs")
             b, c = boxes.get(ts, (np.zeros((0, 7)), np.zeros(0, np.int8)))
-            pts = range_image_points(image, extrinsic, inc)
+            pixel_pose = None
+            if pixel is not None:
+                if ts not in pixel[1]:
+                    raise DataError(f"{pp_path}: no TOP per-pixel pose at {ts} µs")
+                pg, pk = pixel[1][ts]
+                if pg != pp_group:
+                    pp_table = _load(pixel[0], pp_path, [f"{_PP}.values", f"{_PP}.shape"], pg)
+                    pp_group = pg
+                assert pp_table is not None
+                pshape = pp_table.column(f"{_PP}.shape")[pk].as_py()
+                pcell = pp_table.column(f"{_PP}.values")[pk]
+                pvals = (
+                    pcell.values.to_numpy(zero_copy_only=False) if pcell.is_valid else np.zeros(0)
+                )
+                if (
+                    list(pshape or []) != [*image.shape[:2], 6]
+                    or pvals.size != image.shape[0] * image.shape[1] * 6
+                ):
+                    raise DataError(
+                        f"{pp_path} at {ts} µs: per-pixel poses of shape {pshape} for a range "
+                        f"image of {list(image.shape[:2])}; expected [{image.shape[0]}, "
+                        f"{image.shape[1]}, 6]"
+                    )
+                pixel_pose = pvals.reshape(pshape)
+            pts = range_image_points(image, extrinsic, inc, pixel_pose, pose)
             yield Sweep(pts, extrinsic[:3, 3].copy(), pose, b, c, where)
 
 
