@@ -144,7 +144,7 @@ def ray_cells(
         if o_on != np.floor(o_on):
             continue
         for sign in (1.0, -1.0):
-            sel = (d_on == 0) & (np.sign(d_other) == sign) & keep
+            sel = (d_on == 0) & (np.sign(d_other) == sign)
             if not sel.any():
                 continue
             reach = float(length[sel].max())
@@ -157,11 +157,21 @@ def ray_cells(
             idx = idx[(idx >= 0) & (idx < n_other)].astype(np.int64)
             line = int(o_on)
             marked[line * w + idx if along == 0 else idx * w + line] = True
+    # The cell holding a ray's end is crossed (the ray ends inside it); no bound needed there.
+    reached = keep & (t_end >= 1.0)
+    e = np.floor(end_rc[reached]).astype(np.int64)
+    inside = (e[:, 0] >= 0) & (e[:, 0] < h) & (e[:, 1] >= 0) & (e[:, 1] < w)
+    marked[e[inside, 0] * w + e[inside, 1]] = True
     # Cells beyond a ray's end are not crossed; those beyond the grid border are never asked.
     phi = np.arctan2(dc, dr)
     order = np.argsort(phi)
     phi, length = phi[order], length[order]
     dr, dc = dr[order], dc[order]
+    # Rays of one azimuth: the longest crosses every cell the others cross.
+    first = np.flatnonzero(np.concatenate([[True], phi[1:] != phi[:-1]]))
+    if len(first) < len(phi):
+        length = np.maximum.reduceat(length, first)
+        phi, dr, dc = phi[first], dr[first], dc[first]
     norm = np.hypot(dr, dc)
     ur, uc = dr / norm, dc / norm
     # Azimuths extended by a half turn on each side, so that every cell's interval is one run.
@@ -174,7 +184,7 @@ def ray_cells(
     flat, box, a_lo, a_hi, d_near, d_far = _cell_geometry(r0, c0, h, w)
     lo = np.searchsorted(phi_x, a_lo, side="right")
     hi = np.searchsorted(phi_x, a_hi, side="left")
-    cand = np.flatnonzero(hi > lo)
+    cand = np.flatnonzero((hi > lo) & ~marked[flat])
     longest = _query_max(table, lo[cand], hi[cand])
     marked[flat[cand[longest > d_far[cand]]]] = True
     cells = cand[(longest > d_near[cand]) & (longest <= d_far[cand])]
