@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from ogm_lightning.channels import CHANNELS
-from ogm_lightning.data.dempster_shafer import EvidentialFuser, to_storage
+from ogm_lightning.data.dempster_shafer import STATIC, EvidentialFuser, to_storage
 from ogm_lightning.data.geometry import se2_compose
 from ogm_lightning.data.sources._common import (
     Recording,
@@ -87,10 +87,18 @@ def fuse_sweep(fuser: EvidentialFuser, sw: Sweep, opts: _Options) -> np.ndarray:
     """Fuse one sweep and return the stored frame ``(7, H, W)`` uint8."""
     _check_sweep(sw)
     pts = np.asarray(sw.points[:, :3], dtype=np.float64)
-    pts = pts[np.isfinite(pts).all(axis=1)]
-    pts = pts[height_mask(pts, float(sw.sensor[2]), opts.z_limits)]
-    codes = label_points(pts, sw.boxes, sw.classes) if opts.semantics else None
+    keep = height_mask(pts, float(sw.sensor[2]), opts.z_limits)  # False where z is not finite
+    if not np.isfinite(pts[:, :2]).all():
+        keep &= np.isfinite(pts[:, :2]).all(axis=1)
+    pts = pts[keep]
     sx, sy = float(sw.sensor[0]), float(sw.sensor[1])
+    codes = None
+    if opts.semantics:
+        # Only returns on the grid carry a label into it; the others only cast rays.
+        half = 0.5 * np.array(fuser.grid_shape[::-1]) * fuser.cell_size
+        on = (np.abs(pts[:, 0] - sx) <= half[0]) & (np.abs(pts[:, 1] - sy) <= half[1])
+        codes = np.full(len(pts), STATIC, dtype=np.int8)
+        codes[on] = label_points(pts[on], sw.boxes, sw.classes)
     pose = se2_compose(se2_of(sw.ego_pose), np.array([sx, sy, 0.0]))
     fuser.update(pts[:, :2] - (sx, sy), codes, pose=pose)
     ch = fuser.channels()
