@@ -15,6 +15,8 @@ Per drive folder:
   ``h``, ``w``, ``l``, ``first_frame`` and per frame a pose ``tx, ty, tz`` (centre of the box's
   bottom face, Velodyne frame) and ``rz`` (yaw). Without it the drive has no semantics.
 
+Files are paired by frame number (the file stem; line ``n`` of ``timestamps.txt`` for frame ``n``):
+a frame dropped by the recording (no ``.bin``, a blank timestamp line) is a gap in the sweep times.
 The world origin is the first packet's position (as in the devkit) and the ego frame is the
 Velodyne frame: ``world_from_velo = world_from_imu · inverse(velo_from_imu)``.
 ``ROOT`` may be one drive folder, a date folder of drives, or a folder of date folders.

@@ -16,7 +16,9 @@ directly. What is read:
   interpolated to each sweep's time along the instance's annotations (linear centre and size,
   slerp rotation) when the sweep lies between two of its annotations at most
   :data:`MAX_ANNOTATION_GAP` seconds apart; the class is ``instance`` → ``category.name`` through
-  the class map. Times are ``timestamp`` microseconds.
+  the class map, except that an annotation with the attribute ``cycle.without_rider``
+  (``attribute.json``, where the version has it) takes the class of the card's ``unridden`` entry
+  for its category (a parked bicycle is ``static``). Times are ``timestamp`` microseconds.
 """
 
 from __future__ import annotations

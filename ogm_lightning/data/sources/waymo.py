@@ -11,6 +11,7 @@ segment is ``<component>/<segment_context_name>.parquet``. Columns read:
 * ``lidar_calibration``: ``key.laser_name``, ``[LiDARCalibrationComponent].extrinsic.transform``
   (16 numbers, row-major ``vehicle_from_lidar``), ``.beam_inclination.values`` (per row,
   ascending; or ``.min`` / ``.max`` for uniform rows);
+* ``lidar_pose`` (optional): the TOP LiDAR's per-pixel poses (below);
 * ``vehicle_pose``: ``key.frame_timestamp_micros``,
   ``[VehiclePoseComponent].world_from_vehicle.transform`` (16 numbers, row-major);
 * ``lidar_box`` (absent in unlabelled segments): ``key.frame_timestamp_micros``,
@@ -23,7 +24,11 @@ Range image → points (:func:`range_image_points`): row ``i`` has inclination
 ``((W - j - 0.5) / W · 2 - 1) · π - atan2(E[1, 0], E[0, 0])`` in the LiDAR frame (``E`` the
 extrinsic), so column 0 looks backwards and the middle column forwards in the vehicle frame; a pixel
 with range ``r > 0`` is the point ``r (cos i cos a, cos i sin a, sin i)``, mapped to the vehicle
-frame by ``E``. Per-pixel poses (rolling-shutter correction) are not applied.
+frame by ``E``. Where the segment has the ``lidar_pose`` component
+(``[LiDARPoseComponent].range_image_return1.values`` / ``.shape``, ``[H, W, 6]``: the vehicle's
+world pose at each pixel's capture time as roll, pitch, yaw (``Rz(yaw) Ry(pitch) Rx(roll)``) and
+x, y, z), each point is mapped to the world by its pixel's pose and back into the frame's vehicle
+frame by the frame's pose (the rolling-shutter correction of the official conversion).
 """
 
 from __future__ import annotations
