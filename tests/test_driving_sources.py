@@ -806,3 +806,84 @@ def test_malformed_records_give_one_message(tmp_path: Path, capsys) -> None:
     rc, err = _cli(["prepare", "waymo", str(root), "--out", str(tmp_path / "ow"), *base], capsys)
     assert rc == 2 and "Traceback" not in err and "corrupt Parquet data" in err, err
     assert lidar.name in err
+
+
+# ---------------------------------------------------------------------------------------------
+# Real data, opt-in: the Argoverse 2 log shipped in the av2-api tests
+# ---------------------------------------------------------------------------------------------
+
+_AV2_LOG = "tests/unit/test_data/sensor/val/7fab2350-7eaf-3b7e-a39d-6937a4c1bede"
+
+
+@pytest.fixture(scope="module")
+def av2_api_log() -> Path:
+    """The real val log of a local av2-api checkout (``OGM_AV2_API_DIR``; skipped without it). Its
+    data (CC BY-NC-SA 4.0) are read from there, never copied into this repository."""
+    import os
+
+    base = os.environ.get("OGM_AV2_API_DIR")
+    if not base:
+        pytest.skip("set OGM_AV2_API_DIR to a checkout of argoverse/av2-api to run")
+    log = Path(base) / _AV2_LOG
+    if not log.is_dir():
+        pytest.skip(f"{log}: not in this av2-api checkout")
+    return log
+
+
+def test_real_av2_boxes_hold_the_published_point_counts(av2_api_log: Path) -> None:
+    from pyarrow import feather
+
+    (scene,) = _scenes("av2", av2_api_log.parent)
+    ann = feather.read_table(av2_api_log / "annotations.feather")
+    ts = ann.column("timestamp_ns").to_numpy()
+    published = ann.column("num_interior_pts").to_numpy()
+    stamps = np.rint(scene.times() * 1e9).astype(np.int64)
+    checked = 0
+    for t, sw in zip(stamps, scene.sweeps(range(len(stamps)))):
+        rows = np.flatnonzero(np.abs(ts - t) < 1000)
+        assert len(sw.boxes) == len(rows) > 0
+        for b, n in zip(sw.boxes, published[rows]):
+            d = sw.points - b[:3]
+            c, s = np.cos(b[6]), np.sin(b[6])
+            local = np.stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1], d[:, 2]], -1)
+            inside = (np.abs(local) <= b[3:6] / 2).all(axis=1)
+            assert int(inside.sum()) == int(n), (int(t), b.tolist())
+            checked += 1
+    assert checked == 162
+
+
+def test_real_av2_labelled_cells_sit_in_their_boxes(av2_api_log: Path, tmp_path: Path) -> None:
+    """The first frame (no history): every road-user cell lies in a box of its class (within a
+    cell's diagonal); the log's bicycles are all parked (no BICYCLIST), so no cell is cyclist."""
+    size, cell = 128, 1 / 3
+    out = import_driving(
+        "av2",
+        av2_api_log.parent,
+        tmp_path / "ds",
+        fractions={"train": 1.0},
+        window_lengths={"train": 2},
+        workers=0,
+        progress=False,
+    )
+    data = open_split(load_manifest(out), "train")
+    (scene,) = _scenes("av2", av2_api_log.parent)
+    sw = next(scene.sweeps([0]))
+    frame = data[0, 0]
+    assert (data[0, :, CHANNEL_INDEX["cyclist"]] > STORAGE_SCALE // 2).sum() == 0
+    for name, code in (("vehicle", VEHICLE), ("pedestrian", PEDESTRIAN)):
+        rows, cols = np.nonzero(frame[CHANNEL_INDEX[name]] > STORAGE_SCALE // 2)
+        xy = np.stack([(cols + 0.5 - size / 2) * cell, (size / 2 - rows - 0.5) * cell], -1)
+        xy = xy + sw.sensor[:2]
+        footprint = (np.abs(xy[:, 0] - sw.sensor[0]) < 2.5) & (
+            np.abs(xy[:, 1] - sw.sensor[1]) < 1.0
+        )
+        xy = xy[~footprint]  # the ego, painted as a vehicle
+        assert len(xy) > 0
+        boxes = sw.boxes[sw.classes == code]
+        ok = np.zeros(len(xy), bool)
+        for b in boxes:
+            d = xy - b[:2]
+            c, s = np.cos(b[6]), np.sin(b[6])
+            lx, ly = c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]
+            ok |= (np.abs(lx) <= b[3] / 2 + cell) & (np.abs(ly) <= b[4] / 2 + cell)
+        assert ok.all(), (name, xy[~ok][:5].tolist())
