@@ -50,7 +50,8 @@ def make_dense(source: str, root: Path, frames: int) -> Path:
     from make_waymo import make_waymo
 
     if source == "nuscenes":
-        return make_nuscenes(root, scenes=1, duration=(frames - 1) / 10, dense=True)
+        # the scene ends at its last keyframe (2 Hz): round the duration up to one
+        return make_nuscenes(root, scenes=1, duration=0.5 * -(-(frames - 1) // 5), dense=True)
     if source == "av2":
         return make_av2(root, logs=1, sweeps=frames, dense=True)
     if source == "waymo":
@@ -66,9 +67,10 @@ def convert(code: Path, source: str, root: Path, out: Path, frames: int) -> floa
         env=env,
         capture_output=True,
         text=True,
-        check=True,
         cwd=str(code),
     )
+    if res.returncode:
+        raise RuntimeError(f"{code}: converting {root} failed:\n{res.stderr[-3000:]}")
     return float(json.loads(res.stdout.strip().splitlines()[-1])["seconds"])
 
 

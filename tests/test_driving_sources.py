@@ -39,6 +39,7 @@ from ogm_lightning.data.sources.driving import (  # noqa: E402
 )
 from ogm_lightning.data.sources.rigid import (  # noqa: E402
     check_ego_rotation,
+    quaternion_matrices,
     quaternion_matrix,
     slerp,
     transform_points,
@@ -81,6 +82,18 @@ def test_quaternion_and_slerp_match_scipy() -> None:
         rots = Rotation.from_quat(np.array([[*q[1:], q[0]], [*q1[1:], q1[0]]]))
         ref = Slerp([0.0, 1.0], rots)([t]).as_matrix()[0]
         np.testing.assert_allclose(quaternion_matrix(slerp(q, q1, t), where="s"), ref, atol=1e-9)
+    # a table at once: rows of quaternions, each with its own fraction
+    q0, q1 = rng.normal(size=(50, 4)), rng.normal(size=(50, 4))
+    q0 /= np.linalg.norm(q0, axis=1, keepdims=True)
+    q1 /= np.linalg.norm(q1, axis=1, keepdims=True)
+    q1[:5] = q0[:5]  # equal ends: the linear branch
+    ts = rng.uniform(size=50)
+    got = quaternion_matrices(slerp(q0, q1, ts), where="table")
+    for a, b, t, g in zip(q0, q1, ts, got):
+        rots = Rotation.from_quat(np.array([[*a[1:], a[0]], [*b[1:], b[0]]]))
+        np.testing.assert_allclose(g, Slerp([0.0, 1.0], rots)([t]).as_matrix()[0], atol=1e-9)
+    with pytest.raises(DataError, match="row 3"):
+        quaternion_matrices(np.concatenate([q0[:3], [[1.0, 0.5, 0.0, 0.0]]]), where="table")
 
 
 def test_quaternion_order_handedness_and_units_errors() -> None:

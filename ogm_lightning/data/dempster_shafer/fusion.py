@@ -123,8 +123,7 @@ def to_channels(
         occ = np.where(footprint, 1.0, occ)
         cls = np.where(footprint, VEHICLE, cls)
     out[0] = occ
-    rows, cols = np.indices((h, w))
-    out[cls, rows, cols] = 1.0
+    out[1:] = cls[None] == np.arange(1, len(CHANNELS))[:, None, None]
     return out
 
 

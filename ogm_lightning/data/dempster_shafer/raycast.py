@@ -25,26 +25,23 @@ import numpy as np
 from ogm_lightning.errors import ShapeError
 
 
-def _range_max(values: np.ndarray) -> list[np.ndarray]:
-    """Sparse table: level ``k`` holds the maximum of ``values[i : i + 2**k]`` for every ``i``."""
-    table = [values]
-    k = 1
-    while (1 << k) <= len(values):
-        prev, half = table[-1], 1 << (k - 1)
-        table.append(np.maximum(prev[:-half], prev[half:]))
-        k += 1
+def _range_max(values: np.ndarray) -> np.ndarray:
+    """Sparse table ``(levels, N)``: row ``k`` holds the maximum of ``values[i : i + 2**k]`` (``-inf``
+    past the end)."""
+    n = len(values)
+    levels = max(1, int(np.floor(np.log2(max(n, 1)))) + 1)
+    table = np.full((levels, n), -np.inf)
+    table[0] = values
+    for k in range(1, levels):
+        half = 1 << (k - 1)
+        table[k, : n - half] = np.maximum(table[k - 1, : n - half], table[k - 1, half:])
     return table
 
 
-def _query_max(table: list[np.ndarray], lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-    """Maximum of ``values[lo:hi]`` per query (``hi > lo``)."""
+def _query_max(table: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Maximum of ``values[lo:hi]`` per query (``hi > lo``), from :func:`_range_max`'s table."""
     k = np.log2(hi - lo).astype(np.int64)  # floor: the largest power of two not above the length
-    out = np.empty(len(lo), dtype=table[0].dtype)
-    for level in np.unique(k):
-        sel = k == level
-        t = table[int(level)]
-        out[sel] = np.maximum(t[lo[sel]], t[hi[sel] - (1 << int(level))])
-    return out
+    return np.maximum(table[k, lo], table[k, hi - (1 << k)])
 
 
 @functools.lru_cache(maxsize=8)

@@ -38,6 +38,7 @@ from ogm_lightning.data.sources.rigid import (
     check_ego_rotation,
     check_rotation,
     invert,
+    quaternion_matrices,
     quaternion_matrix,
     rigid,
     slerp,
@@ -114,40 +115,54 @@ class NuScenesScene(DrivingScene):
     ) -> None:
         self.name, self.where, self.root = name, where, root
         self._sweeps = sweeps  # (filename, timestamp µs, world_from_ego, ego_from_sensor)
-        self._tracks = tracks  # per instance [(t s, centre, size lwh, quaternion, code)]
+        # Annotations of all instances, by instance then time: (A,) times, (A, 3) centres,
+        # (A, 3) sizes l, w, h, (A, 4) quaternions, (A,) codes; instance i holds rows
+        # first[i] : first[i + 1].
+        rows = [a for anns in tracks for a in anns]
+        self._t = np.array([a[0] for a in rows], dtype=np.float64)
+        self._c = np.array([a[1] for a in rows], dtype=np.float64).reshape(-1, 3)
+        self._s = np.array([a[2] for a in rows], dtype=np.float64).reshape(-1, 3)
+        self._q = np.array([a[3] for a in rows], dtype=np.float64).reshape(-1, 4)
+        self._code = np.array([a[4] for a in rows], dtype=np.int8)
+        self._first = np.concatenate([[0], np.cumsum([len(anns) for anns in tracks])]).astype(
+            np.int64
+        )
         self.annotated = annotated
 
     def times(self) -> np.ndarray:
         return np.array([ts for _, ts, _, _ in self._sweeps], dtype=np.float64) * 1e-6
 
     def boxes_at(self, t: float, world_from_ego: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Ego-frame boxes ``(M, 7)`` and codes at time ``t`` s (interpolated, module docstring)."""
+        """Ego-frame boxes ``(M, 7)`` and codes at time ``t`` s (interpolated, module docstring),
+        for all instances at once."""
+        first, last = self._first[:-1], self._first[1:] - 1
+        if not len(first):
+            return np.zeros((0, 7)), np.zeros(0, np.int8)
+        tt = self._t
+        # the last annotation at or before t, per instance (times increase within an instance;
+        # instances follow each other, so a search of the instance's own offset time finds it)
+        span = float(tt.max() - tt.min()) + 10.0
+        key = np.repeat(np.arange(len(first)), np.diff(self._first)) * span + (tt - tt.min())
+        k = np.searchsorted(key, np.arange(len(first)) * span + (t - tt.min()), side="right") - 1
+        before = k < first
+        k = np.where(before & (np.abs(tt[first] - t) < 1e-4), first, k)
+        ok = (k >= first) & ~((k == last) & (t - tt[last] > 1e-4))
+        nxt = np.minimum(k + 1, last)
+        k, nxt = np.clip(k, 0, len(tt) - 1), np.clip(nxt, 0, len(tt) - 1)
+        t0, t1 = tt[k], tt[nxt]
+        gap = t1 - t0
+        interp = (nxt > k) & (gap <= MAX_ANNOTATION_GAP)
+        ok &= ~((nxt > k) & (gap > MAX_ANNOTATION_GAP) & (t - t0 > 1e-4))
+        k, nxt, t0, gap, interp = k[ok], nxt[ok], t0[ok], gap[ok], interp[ok]
+        a = np.where(interp, (t - t0) / np.where(gap > 0, gap, 1.0), 0.0)
+        centre = self._c[k] + a[:, None] * (self._c[nxt] - self._c[k])
+        size = self._s[k] + a[:, None] * (self._s[nxt] - self._s[k])
+        q = slerp(self._q[k], self._q[nxt], a)
         ego_from_world = invert(world_from_ego)
-        out, codes = [], []
-        for anns in self._tracks:
-            times = [a[0] for a in anns]
-            k = int(np.searchsorted(times, t, side="right")) - 1
-            if k < 0 and abs(times[0] - t) < 1e-4:
-                k = 0
-            if k < 0 or (k == len(anns) - 1 and t - times[-1] > 1e-4):
-                continue
-            code = anns[k][4]
-            if k == len(anns) - 1:
-                c, size, q = anns[k][1:4]
-            else:
-                (t0, c0, s0, q0, _), (t1, c1, s1, q1, _) = anns[k], anns[k + 1]
-                if t1 - t0 > MAX_ANNOTATION_GAP:
-                    if t - t0 > 1e-4:
-                        continue
-                    c, size, q = c0, s0, q0
-                else:
-                    a = (t - t0) / (t1 - t0)
-                    c, size, q = c0 + a * (c1 - c0), s0 + a * (s1 - s0), slerp(q0, q1, a)
-            rot = ego_from_world[:3, :3] @ quaternion_matrix(q, where=f"{self.where} box")
-            centre = ego_from_world[:3, :3] @ c + ego_from_world[:3, 3]
-            out.append([*centre, *size, np.arctan2(rot[1, 0], rot[0, 0])])
-            codes.append(code)
-        return np.array(out, dtype=np.float64).reshape(-1, 7), np.array(codes, dtype=np.int8)
+        rot = ego_from_world[:3, :3] @ quaternion_matrices(q, where=f"{self.where} box")
+        centre = centre @ ego_from_world[:3, :3].T + ego_from_world[:3, 3]
+        yaw = np.arctan2(rot[:, 1, 0], rot[:, 0, 0])
+        return np.concatenate([centre, size, yaw[:, None]], axis=1), self._code[k]
 
     def sweeps(self, indices: Sequence[int]) -> Iterator[Sweep]:
         for i in indices:

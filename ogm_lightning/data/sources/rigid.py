@@ -102,20 +102,24 @@ def quaternion_matrices(q: np.ndarray, *, where: str) -> np.ndarray:
     )
 
 
-def slerp(q0: np.ndarray, q1: np.ndarray, t: float) -> np.ndarray:
-    """Spherical linear interpolation of unit quaternions ``(w, x, y, z)`` at ``t`` in ``[0, 1]``
-    (along the shorter arc)."""
-    q0 = np.asarray(q0, dtype=np.float64) / np.linalg.norm(q0)
-    q1 = np.asarray(q1, dtype=np.float64) / np.linalg.norm(q1)
-    d = float(np.dot(q0, q1))
-    if d < 0.0:
-        q1, d = -q1, -d
-    if d > 1.0 - 1e-9:
-        q = q0 + t * (q1 - q0)
-        return q / np.linalg.norm(q)
-    theta = np.arccos(min(d, 1.0))
-    s = np.sin(theta)
-    return (np.sin((1 - t) * theta) * q0 + np.sin(t * theta) * q1) / s
+def slerp(q0: np.ndarray, q1: np.ndarray, t: float | np.ndarray) -> np.ndarray:
+    """Spherical linear interpolation of unit quaternions ``(..., 4)`` ``(w, x, y, z)`` at ``t``
+    (``(...)``, in ``[0, 1]``), along the shorter arc; rows broadcast."""
+    q0 = np.asarray(q0, dtype=np.float64)
+    q1 = np.asarray(q1, dtype=np.float64)
+    q0 = q0 / np.linalg.norm(q0, axis=-1, keepdims=True)
+    q1 = q1 / np.linalg.norm(q1, axis=-1, keepdims=True)
+    t = np.asarray(t, dtype=np.float64)[..., None]
+    d = (q0 * q1).sum(axis=-1, keepdims=True)
+    q1 = np.where(d < 0.0, -q1, q1)
+    d = np.abs(d)
+    near = d > 1.0 - 1e-9
+    theta = np.arccos(np.minimum(d, 1.0))
+    s = np.where(near, 1.0, np.sin(theta))
+    arc = (np.sin((1 - t) * theta) * q0 + np.sin(t * theta) * q1) / s
+    line = q0 + t * (q1 - q0)
+    line = line / np.linalg.norm(line, axis=-1, keepdims=True)
+    return np.where(near, line, arc)
 
 
 def check_rotation(r: np.ndarray, *, where: str) -> np.ndarray:
