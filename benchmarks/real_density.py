@@ -9,8 +9,9 @@ alternating, and the outputs compared.
 
     python benchmarks/real_density.py [--frames 30] [--repeats 2] [--baseline DIR] [--out FILE]
 
-Prints one row per source and code: frames, seconds (median of the repeats), frames/s, and the
-load average of the machine before and after (timings of a shared machine depend on its load).
+Prints one row per source and code: frames, wall seconds and CPU seconds of the process (medians
+of the repeats), frames/s of each, and the load average of the machine before and after (wall
+timings of a shared machine depend on its load; frames per CPU second is the rate per core).
 """
 
 from __future__ import annotations
@@ -34,10 +35,10 @@ from pathlib import Path
 from ogm_lightning.data.sources import import_driving
 source, root, out, frames = sys.argv[1], Path(sys.argv[2]), Path(sys.argv[3]), int(sys.argv[4])
 shutil.rmtree(out, ignore_errors=True)
-t0 = time.perf_counter()
+t0, c0 = time.perf_counter(), time.process_time()
 import_driving(source, root, out, fractions={"train": 1.0}, window_lengths={"train": frames},
                workers=0, progress=False)
-print(json.dumps({"seconds": time.perf_counter() - t0}))
+print(json.dumps({"seconds": time.perf_counter() - t0, "cpu_seconds": time.process_time() - c0}))
 """
 
 
@@ -59,8 +60,10 @@ def make_dense(source: str, root: Path, frames: int) -> Path:
     return make_kitti(root, drives=1, sweeps=frames, dense=True)
 
 
-def convert(code: Path, source: str, root: Path, out: Path, frames: int) -> float:
-    """Seconds to convert ``root`` with the package under ``code``, in a fresh process."""
+def convert(code: Path, source: str, root: Path, out: Path, frames: int) -> tuple[float, float]:
+    """Wall and CPU seconds to convert ``root`` with the package under ``code``, in a fresh
+    process (the CPU time is the process's own: on a shared machine, frames per CPU second is the
+    rate per core)."""
     env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": str(code)}
     res = subprocess.run(
         [sys.executable, "-c", _CONVERT, source, str(root), str(out), str(frames)],
@@ -71,7 +74,8 @@ def convert(code: Path, source: str, root: Path, out: Path, frames: int) -> floa
     )
     if res.returncode:
         raise RuntimeError(f"{code}: converting {root} failed:\n{res.stderr[-3000:]}")
-    return float(json.loads(res.stdout.strip().splitlines()[-1])["seconds"])
+    rec = json.loads(res.stdout.strip().splitlines()[-1])
+    return float(rec["seconds"]), float(rec["cpu_seconds"])
 
 
 def compare(a: Path, b: Path) -> dict[str, float]:
@@ -107,14 +111,15 @@ def main(argv: list[str] | None = None) -> int:
         for source in args.sources.split(","):
             root = make_dense(source, Path(tmp) / source, args.frames)
             load_before = os.getloadavg()
-            times: dict[str, list[float]] = {k: [] for k in codes}
+            times: dict[str, list[tuple[float, float]]] = {k: [] for k in codes}
             for _ in range(args.repeats):
                 for name, code in codes.items():
                     out = Path(tmp) / f"{source}-{name}"
                     times[name].append(convert(code, source, root, out, args.frames))
             load_after = os.getloadavg()
             for name in codes:
-                t = statistics.median(times[name])
+                t = statistics.median(w for w, _ in times[name])
+                cpu = statistics.median(c for _, c in times[name])
                 rows.append(
                     {
                         "source": source,
@@ -122,6 +127,8 @@ def main(argv: list[str] | None = None) -> int:
                         "frames": args.frames,
                         "seconds": round(t, 3),
                         "frames/s": round(args.frames / t, 1),
+                        "cpu seconds": round(cpu, 3),
+                        "frames per cpu second": round(args.frames / cpu, 1),
                         "load avg before": [round(v, 2) for v in load_before],
                         "load avg after": [round(v, 2) for v in load_after],
                     }

@@ -112,6 +112,7 @@ def ray_cells(
     end_rc = np.asarray(end_rc, dtype=np.float64).reshape(-1, 2)
     t_end = np.broadcast_to(np.asarray(t_end, dtype=np.float64), (len(end_rc),))
     dr, dc = end_rc[:, 0] - r0, end_rc[:, 1] - c0
+    dr0, dc0 = dr, dc
     length = np.hypot(dr, dc) * t_end
     if len(end_rc) == 0:
         return np.zeros(0, dtype=np.int64)
@@ -155,8 +156,11 @@ def ray_cells(
             line = int(o_on)
             marked[line * w + idx if along == 0 else idx * w + line] = True
     # The cell holding a ray's end is crossed (the ray ends inside it); no bound needed there.
-    reached = keep & (t_end >= 1.0)
-    e = np.floor(end_rc[reached]).astype(np.int64)
+    # An end on the lower grid line of its cell only touches that cell: left to the tests below.
+    fl = np.floor(end_rc)
+    on_line = ((fl[:, 0] == end_rc[:, 0]) & (dr0 > 0)) | ((fl[:, 1] == end_rc[:, 1]) & (dc0 > 0))
+    reached = keep & (t_end >= 1.0) & ~on_line
+    e = fl[reached].astype(np.int64)
     inside = (e[:, 0] >= 0) & (e[:, 0] < h) & (e[:, 1] >= 0) & (e[:, 1] < w)
     marked[e[inside, 0] * w + e[inside, 1]] = True
     # Cells beyond a ray's end are not crossed; those beyond the grid border are never asked.
@@ -193,5 +197,8 @@ def ray_cells(
         long_enough = len_x[k] > d_near[pair]
         pair, j = pair[long_enough], src[k[long_enough]]
         t_in, t_out = _entry(ur[j], uc[j], box[pair])
-        marked[flat[pair[(t_in < t_out) & (t_in < length[j])]]] = True
+        # a ray ending on the cell's border does not enter it: its entry must lie before its end
+        # by more than the rounding of the slab distances
+        enters = (t_in < t_out) & (t_in < length[j] - 1e-9 * (1.0 + length[j]))
+        marked[flat[pair[enters]]] = True
     return np.flatnonzero(marked).astype(np.int64)
