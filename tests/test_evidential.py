@@ -182,6 +182,9 @@ def test_ray_cells_equal_the_union_of_per_ray_traversals() -> None:
         a = rng.uniform(-np.pi, np.pi, n)
         r = np.where(rng.uniform(size=n) < 0.5, rng.uniform(0.2, 8, n), rng.uniform(8, 60, n))
         ends = np.stack([origin[0] + r * np.cos(a), origin[1] + r * np.sin(a)], -1)
+        if trial % 2 == 0:  # ends on grid lines and corners (as float16 returns give)
+            ends = np.concatenate([ends, np.floor(ends[: n // 2])])
+            ends[::3, 1] = np.round(ends[::3, 1])
         if trial % 2:  # rays along the grid lines through the origin (floor convention)
             axis = [[0, 7.5], [0, -30.2], [4.2, 0], [-50, 0]]
             ends = np.concatenate([ends, np.asarray(origin) + np.array(axis)])

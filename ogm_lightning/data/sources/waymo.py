@@ -104,7 +104,7 @@ def range_image_points(
             world by its pixel's pose and back by ``frame_pose`` (rolling-shutter correction).
         frame_pose: ``(4, 4)`` ``world_from_vehicle`` at the frame time (with ``pixel_pose``).
     """
-    r = np.asarray(range_image, dtype=np.float64)
+    r = np.asarray(range_image)
     if r.ndim == 3:
         r = r[..., 0]
     h, w = r.shape
@@ -113,10 +113,12 @@ def range_image_points(
         extrinsic[1, 0], extrinsic[0, 0]
     )
     rows, cols = np.nonzero(r > 0)
-    rng, i, a = r[rows, cols], incl[rows], az[cols]
-    local = np.stack(
-        [rng * np.cos(i) * np.cos(a), rng * np.cos(i) * np.sin(a), rng * np.sin(i)], axis=-1
-    )
+    rng = r[rows, cols].astype(np.float64)
+    # the directions per row and per column, then gathered per return (no trigonometry per pixel)
+    ci, si = np.cos(incl), np.sin(incl)
+    ca, sa = np.cos(az), np.sin(az)
+    horizontal = rng * ci[rows]
+    local = np.stack([horizontal * ca[cols], horizontal * sa[cols], rng * si[rows]], axis=-1)
     pts = local @ extrinsic[:3, :3].T + extrinsic[:3, 3]
     if pixel_pose is None:
         return pts
