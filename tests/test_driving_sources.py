@@ -22,7 +22,6 @@ from make_waymo import make_waymo  # noqa: E402
 
 from ogm_lightning.channels import CHANNEL_INDEX, STORAGE_SCALE  # noqa: E402
 from ogm_lightning.data.dempster_shafer import (  # noqa: E402
-    CYCLIST,
     LABEL_CODES,
     PEDESTRIAN,
     STATIC,
@@ -156,6 +155,12 @@ def test_class_maps_cover_the_formats_and_name_unknowns(tmp_path: Path) -> None:
         assert set(card["class_map"].values()) <= {"vehicle", "pedestrian", "cyclist", "static"}
         assert card["ego_vehicle"]["length_m"] > 3.5 and card["licence"]
     assert len(load_card("av2")["class_map"]) == 30
+    for source in ("nuscenes", "av2"):  # devices without a rider: a class, of mapped categories
+        card = load_card(source)
+        assert set(card["unridden"].values()) <= set(LABEL_CODES)
+        assert set(card["unridden"]) <= set(card["class_map"])
+        for device, riders in card.get("riders", {}).items():
+            assert device in card["unridden"] and set(riders) <= set(card["class_map"])
     root = make_av2(tmp_path / "a", logs=1, sweeps=3)
     ann = next((root / "train").iterdir()) / "annotations.feather"
     import pyarrow as pa
@@ -900,3 +905,29 @@ def test_real_av2_labelled_cells_sit_in_their_boxes(av2_api_log: Path, tmp_path:
             lx, ly = c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]
             ok |= (np.abs(lx) <= b[3] / 2 + cell) & (np.abs(ly) <= b[4] / 2 + cell)
         assert ok.all(), (name, xy[~ok][:5].tolist())
+
+
+def test_av2_rider_overlap() -> None:
+    """A device is ridden when a rider cuboid overlaps it at the same timestamp (rotated
+    rectangles, heights), not when the rider is elsewhere or at another time."""
+    from ogm_lightning.data.sources.av2 import ridden
+
+    bike = [0.0, 0.0, 0.5, 1.8, 0.6, 1.0, 0.0]
+    boxes = np.array(
+        [
+            bike,
+            [0.2, 0.1, 0.9, 0.8, 0.6, 1.7, 0.3],  # 0: the rider on the bike
+            bike,
+            [0.0, 1.2, 0.9, 0.8, 0.6, 1.7, 0.0],  # 2: a rider beside it, 0.6 m apart
+            bike,
+            [1.1, 0.75, 0.9, 0.8, 0.2, 1.7, np.pi / 4],  # 4: corners near, no overlap
+            bike,
+            [0.0, 0.0, 0.9, 0.8, 0.6, 1.7, 0.0],  # 6: the rider, one frame later
+            [3.0, 0.0, 0.5, 1.8, 0.6, 1.0, np.pi / 2],
+            [3.0, 0.8, 0.9, 0.4, 0.4, 1.7, 0.0],  # 8: turned bike, rider over its end
+        ]
+    )
+    cats = np.array(["BICYCLE", "BICYCLIST"] * 5)
+    ts = np.array([0, 0, 1, 1, 2, 2, 3, 4, 5, 5])
+    got = ridden(boxes, cats, ts, {"BICYCLE": ["BICYCLIST"]})
+    assert got.tolist() == [True, False, False, False, False, False, False, False, True, False]
