@@ -15,13 +15,18 @@ from helpers import TINY_MODEL
 sys.path.insert(0, str(Path(__file__).resolve().parent / "fixtures"))
 
 from driving_world import WALL_Y, World, se3, to_frame  # noqa: E402
-from make_av2 import make_av2  # noqa: E402
+from make_av2 import CUBOIDS, make_av2  # noqa: E402
 from make_kitti import make_kitti  # noqa: E402
 from make_nuscenes import make_nuscenes  # noqa: E402
 from make_waymo import make_waymo  # noqa: E402
 
 from ogm_lightning.channels import CHANNEL_INDEX, STORAGE_SCALE  # noqa: E402
-from ogm_lightning.data.dempster_shafer import PEDESTRIAN, STATIC, VEHICLE  # noqa: E402
+from ogm_lightning.data.dempster_shafer import (  # noqa: E402
+    LABEL_CODES,
+    PEDESTRIAN,
+    STATIC,
+    VEHICLE,
+)
 from ogm_lightning.data.format import load_manifest, open_array, open_split  # noqa: E402
 from ogm_lightning.data.geometry import relative_pose, se2_compose  # noqa: E402
 from ogm_lightning.data.sources import SOURCES, FusionOptions, import_driving  # noqa: E402
@@ -33,6 +38,7 @@ from ogm_lightning.data.sources.driving import (  # noqa: E402
 )
 from ogm_lightning.data.sources.rigid import (  # noqa: E402
     check_ego_rotation,
+    quaternion_matrices,
     quaternion_matrix,
     slerp,
     transform_points,
@@ -76,6 +82,18 @@ def test_quaternion_and_slerp_match_scipy() -> None:
         rots = Rotation.from_quat(np.array([[*q[1:], q[0]], [*q1[1:], q1[0]]]))
         ref = Slerp([0.0, 1.0], rots)([t]).as_matrix()[0]
         np.testing.assert_allclose(quaternion_matrix(slerp(q, q1, t), where="s"), ref, atol=1e-9)
+    # a table at once: rows of quaternions, each with its own fraction
+    q0, q1 = rng.normal(size=(50, 4)), rng.normal(size=(50, 4))
+    q0 /= np.linalg.norm(q0, axis=1, keepdims=True)
+    q1 /= np.linalg.norm(q1, axis=1, keepdims=True)
+    q1[:5] = q0[:5]  # equal ends: the linear branch
+    ts = rng.uniform(size=50)
+    got = quaternion_matrices(slerp(q0, q1, ts), where="table")
+    for a, b, t, g in zip(q0, q1, ts, got):
+        rots = Rotation.from_quat(np.array([[*a[1:], a[0]], [*b[1:], b[0]]]))
+        np.testing.assert_allclose(g, Slerp([0.0, 1.0], rots)([t]).as_matrix()[0], atol=1e-9)
+    with pytest.raises(DataError, match="row 3"):
+        quaternion_matrices(np.concatenate([q0[:3], [[1.0, 0.5, 0.0, 0.0]]]), where="table")
 
 
 def test_quaternion_order_handedness_and_units_errors() -> None:
@@ -138,6 +156,12 @@ def test_class_maps_cover_the_formats_and_name_unknowns(tmp_path: Path) -> None:
         assert set(card["class_map"].values()) <= {"vehicle", "pedestrian", "cyclist", "static"}
         assert card["ego_vehicle"]["length_m"] > 3.5 and card["licence"]
     assert len(load_card("av2")["class_map"]) == 30
+    for source in ("nuscenes", "av2"):  # devices without a rider: a class, of mapped categories
+        card = load_card(source)
+        assert set(card["unridden"].values()) <= set(LABEL_CODES)
+        assert set(card["unridden"]) <= set(card["class_map"])
+        for device, riders in card.get("riders", {}).items():
+            assert device in card["unridden"] and set(riders) <= set(card["class_map"])
     root = make_av2(tmp_path / "a", logs=1, sweeps=3)
     ann = next((root / "train").iterdir()) / "annotations.feather"
     import pyarrow as pa
@@ -198,8 +222,68 @@ def test_wall_stays_fixed_in_the_world(source: str, roots: dict[str, Path]) -> N
                 on_wall = np.abs(local[:, 1] - WALL_Y) < 0.05
                 assert on_wall.sum() >= 100 and np.median(d[on_wall]) < 0.05
                 continue
-            np.testing.assert_allclose(world_pts[:150], wall, atol=1e-4)
-            np.testing.assert_allclose(sw.points[:150], to_frame(truth_ego, wall), atol=1e-4)
+            tol = 1e-2 if source == "av2" else 1e-4  # av2 stores float16 coordinates
+            np.testing.assert_allclose(world_pts[:150], wall, atol=tol)
+            np.testing.assert_allclose(sw.points[:150], to_frame(truth_ego, wall), atol=tol)
+
+
+# Boxes each format annotates for the world's kinds: (class, size scale, z offset as a fraction of
+# the height). av2 splits a ridden bicycle into its BICYCLE and BICYCLIST cuboids; Waymo and KITTI
+# have no box for a parked bicycle.
+_AV2_CLASS = {"REGULAR_VEHICLE": "vehicle", "PEDESTRIAN": "pedestrian", "BICYCLIST": "cyclist"}
+TRUE_BOXES = {
+    "nuscenes": {
+        k: [(c, (1, 1, 1), 0.0)]
+        for k, c in [
+            ("vehicle", "vehicle"),
+            ("pedestrian", "pedestrian"),
+            ("cyclist", "cyclist"),
+            ("parked", "static"),
+        ]
+    },
+    "av2": {
+        kind: [
+            ("static" if kind == "parked" else _AV2_CLASS.get(cat, "cyclist"), scale, dz)
+            for cat, scale, dz in cuboids
+        ]
+        for kind, cuboids in CUBOIDS.items()
+    },
+    "waymo": {k: [(k, (1, 1, 1), 0.0)] for k in ("vehicle", "pedestrian", "cyclist")},
+    "kitti": {k: [(k, (1, 1, 1), 0.0)] for k in ("vehicle", "pedestrian", "cyclist")},
+}
+
+
+@pytest.mark.parametrize("source", list(MAKERS))
+def test_boxes_match_the_world(source: str, roots: dict[str, Path]) -> None:
+    """Every reader's ego-frame boxes against the fixture's own truth: centre to a cell, size,
+    yaw to 5 degrees (boxes at least 1 m long), class; with headings far from the world's x axis,
+    object yaws spread over the circle and rotated sensor mounts."""
+    cell = 1 / 3
+    for k, scene in enumerate(_scenes(source, roots[source])):
+        world = World(k)
+        picks = [0, 3, 7, 12]
+        for i, sw in zip(picks, scene.sweeps(picks)):
+            t = i * PERIOD[source]
+            ex, ey, eyaw = world.ego(t)
+            ego = se3(ex, ey, 1.73 if source == "kitti" else 0.0, eyaw)
+            want = []
+            for b in world.boxes(t):
+                for cls, scale, dz in TRUE_BOXES[source].get(b["kind"], []):
+                    c = b["centre"] + [0.0, 0.0, dz * b["size"][2]]
+                    want.append(
+                        (cls, to_frame(ego, c[None])[0], b["size"] * scale, b["yaw"] - eyaw)
+                    )
+            assert len(sw.boxes) == len(want), (source, k, i)
+            for cls, c, size, yaw in want:
+                j = int(np.argmin(np.linalg.norm(sw.boxes[:, :3] - c, axis=1)))
+                got = sw.boxes[j]
+                where = (source, k, i, cls)
+                assert np.linalg.norm(got[:3] - c) < cell, where
+                np.testing.assert_allclose(got[3:6], size, atol=1e-4, err_msg=str(where))
+                if size[0] >= 1.0:
+                    d = (got[6] - yaw + np.pi) % (2 * np.pi) - np.pi
+                    assert abs(d) < np.radians(5), (where, np.degrees(d))
+                assert sw.classes[j] == LABEL_CODES[cls], where
 
 
 # ---------------------------------------------------------------------------------------------
@@ -255,18 +339,24 @@ def test_converted_grids_put_classes_and_the_wall_in_place(
             ego = world.ego(t)
             grid_pose = se3(*ego[:2], 0.0, ego[2]) @ se3(sx, sy, 0.0, 0.0)
             frame = data[k, f]
-            for b in world.boxes(t):
-                ch = CHANNEL_INDEX[b["kind"]]
+            boxes = {b["kind"]: b for b in world.boxes(t)}
+            for b in boxes.values():
+                ch = CHANNEL_INDEX[b["class"]]
                 c = to_frame(grid_pose, b["centre"][None])[0]
                 r, col = _grid_cells(c[None, :2], size, cell)
-                # the box's returns carry its class in the cells around its centre
+                # the box's returns carry its class in the cells around its centre (a parked
+                # bicycle: static)
                 win = frame[ch, max(0, r[0] - 8) : r[0] + 9, max(0, col[0] - 8) : col[0] + 9]
                 assert (win > STORAGE_SCALE // 2).sum() >= 2, (source, k, f, b["kind"])
-            # no road-user class far from every box (or the ego footprint)
-            rows, cols = np.nonzero(frame[CHANNEL_INDEX["pedestrian"]] > STORAGE_SCALE // 2)
-            centres = np.stack([(cols + 0.5 - size / 2) * cell, (size / 2 - rows - 0.5) * cell], -1)
-            ped = to_frame(grid_pose, world.boxes(t)[1]["centre"][None])[0]
-            assert len(rows) and np.hypot(*(centres - ped[:2]).T).max() < 2.5
+            # no road-user class far from its boxes (or the ego footprint): the parked bicycle's
+            # cells (over 10 m from the cyclist) are not cyclist; fused cells trail a moving box
+            for kind, reach in (("pedestrian", 2.5), ("cyclist", 4.0)):
+                rows, cols = np.nonzero(frame[CHANNEL_INDEX[kind]] > STORAGE_SCALE // 2)
+                centres = np.stack(
+                    [(cols + 0.5 - size / 2) * cell, (size / 2 - rows - 0.5) * cell], -1
+                )
+                at = to_frame(grid_pose, boxes[kind]["centre"][None])[0]
+                assert len(rows) and np.hypot(*(centres - at[:2]).T).max() < reach, (source, kind)
             # the wall (static, fixed in the world) sits where the ego motion puts it
             rows, cols = np.nonzero(frame[CHANNEL_INDEX["static"]] > STORAGE_SCALE // 2)
             centres = np.stack(
@@ -279,7 +369,10 @@ def test_converted_grids_put_classes_and_the_wall_in_place(
             )
             start = se3(*world.start[:2], 0.0, world.start[2])
             local = to_frame(start, transform_points(grid_pose, centres))
-            assert len(rows) >= 20
+            for kind, reach in (("parked", 1.5), ("cyclist", 4.0)):  # static returns of bicycles
+                at = to_frame(start, boxes[kind]["centre"][None])[0]
+                local = local[np.hypot(*(local[:, :2] - at[:2]).T) > reach]
+            assert len(local) >= 20
             assert np.mean(np.abs(local[:, 1] - WALL_Y) < 1.0) > 0.9, (source, k, f)
 
 
@@ -646,3 +739,209 @@ def test_nuscenes_boxes_match_the_devkit(roots: dict[str, Path]) -> None:
         np.testing.assert_allclose(
             np.array(ours), np.array(theirs), atol=1e-6, err_msg=f"sweep {i}"
         )
+
+
+# ---------------------------------------------------------------------------------------------
+# Waymo per-pixel poses, KITTI dropped frames, malformed records
+# ---------------------------------------------------------------------------------------------
+
+
+def test_waymo_rolling_shutter_correction(tmp_path: Path) -> None:
+    """At 15 m/s, with each column captured at its own time in the spin: with the per-pixel poses
+    the returns land on the world's points (pixel quantisation only); without them they are off
+    by up to speed x half a spin (0.75 m)."""
+    import shutil
+
+    from scipy.spatial import cKDTree
+
+    root = make_waymo(tmp_path / "w", segments=1, frames=6, rolling_shutter=True, speed=15.0)
+    world = World(0, speed=15.0)
+
+    def errors() -> tuple[list[np.ndarray], list[np.ndarray]]:
+        (scene,) = _scenes("waymo", root)
+        d, pts = [], []
+        for i, sw in zip((0, 5), scene.sweeps([0, 5])):
+            truth = np.concatenate(list(world.points(i * 0.1, i).values()))
+            d.append(cKDTree(truth).query(transform_points(sw.ego_pose, sw.points))[0])
+            pts.append(sw.points)
+        return d, pts
+
+    with_pose, a = errors()
+    shutil.rmtree(root / "training" / "lidar_pose")
+    without, b = errors()
+    for dw, dn, pa, pb in zip(with_pose, without, a, b):
+        assert np.percentile(dw, 95) < 0.07 and np.median(dw) < 0.03
+        assert np.percentile(dn, 95) > 0.4
+        shift = np.linalg.norm(pa - pb, axis=1)
+        assert 0.6 < shift.max() <= 15.0 * 0.05 + 0.01
+
+
+def test_kitti_dropped_frames_cut_the_recording(tmp_path: Path) -> None:
+    """Frames 5-8 lack their Velodyne files and timestamp lines (as drive 0009's 177-180): the
+    drive converts, poses and tracklets are taken by frame number, and the gap cuts it in two."""
+    root = make_kitti(tmp_path / "k", drives=1, sweeps=16, dropped=(5, 6, 7, 8))
+    (scene,) = _scenes("kitti", root)
+    times = scene.times()
+    assert len(times) == 12
+    world = World(0)
+    frames = [0, 1, 2, 3, 4, 9, 10, 11, 12, 13, 14, 15]
+    first = next(scene.sweeps([0])).ego_pose
+    for j, sw in zip(range(12), scene.sweeps(range(12))):
+        t = frames[j] * 0.1037
+        ex, ey, eyaw = world.ego(t)
+        assert abs(times[j] - times[0] - t) < 1e-5
+        want = se3(ex, ey, 1.73, eyaw)
+        got = sw.ego_pose.copy()
+        got[:3, 3] += se3(*world.ego(0.0)[:2], 1.73, 0.0)[:3, 3] - first[:3, 3]
+        np.testing.assert_allclose(got, want, atol=1e-4)  # OXTS lat / lon: 12 digits
+        car = to_frame(want, world.boxes(t)[0]["centre"][None])[0]
+        assert np.linalg.norm(sw.boxes[:, :3] - car, axis=1).min() < 1e-3
+    segs = frame_segments(times, 0.1, where=scene.where)
+    assert [len(s) for s in segs] == [5, 7]
+
+
+def test_malformed_records_give_one_message(tmp_path: Path, capsys) -> None:
+    base = [
+        "--no-progress",
+        "--workers",
+        "0",
+        "--fractions",
+        "train=1",
+        "--grid-size",
+        "16",
+        "--window",
+        "2",
+    ]
+    for field, value, message in (
+        ("size", [1.8, 4.2], r"'size' \(width, length, height\): expected 3 finite numbers"),
+        ("translation", [100.0, 50.0], r"'translation' \(metres\): expected 3 finite numbers"),
+        ("size", [1.8, -4.2, 1.5], r"'size' should be positive"),
+    ):
+        root = make_nuscenes(tmp_path / f"n-{field}-{len(value)}", scenes=1, duration=0.5)
+        table = root / "v1.0-mini" / "sample_annotation.json"
+        rows = json.loads(table.read_text())
+        rows[1][field] = value
+        table.write_text(json.dumps(rows))
+        rc, err = _cli(
+            ["prepare", "nuscenes", str(root), "--out", str(tmp_path / "o"), *base], capsys
+        )
+        assert rc == 2 and "Traceback" not in err and len(err.strip().splitlines()) == 1, err
+        import re
+
+        assert re.search(message, err) and "sample_annotation.json" in err, err
+    # a Waymo file with an intact footer and a corrupt data page
+    root = make_waymo(tmp_path / "wc", segments=1, frames=3)
+    lidar = next((root / "training" / "lidar").iterdir())
+    raw = bytearray(lidar.read_bytes())
+    raw[200:4200] = bytes(4000)
+    lidar.write_bytes(bytes(raw))
+    rc, err = _cli(["prepare", "waymo", str(root), "--out", str(tmp_path / "ow"), *base], capsys)
+    assert rc == 2 and "Traceback" not in err and "corrupt Parquet data" in err, err
+    assert lidar.name in err
+
+
+# ---------------------------------------------------------------------------------------------
+# Real data, opt-in: the Argoverse 2 log shipped in the av2-api tests
+# ---------------------------------------------------------------------------------------------
+
+_AV2_LOG = "tests/unit/test_data/sensor/val/7fab2350-7eaf-3b7e-a39d-6937a4c1bede"
+
+
+@pytest.fixture(scope="module")
+def av2_api_log() -> Path:
+    """The real val log of a local av2-api checkout (``OGM_AV2_API_DIR``; skipped without it). Its
+    data (CC BY-NC-SA 4.0) are read from there, never copied into this repository."""
+    import os
+
+    base = os.environ.get("OGM_AV2_API_DIR")
+    if not base:
+        pytest.skip("set OGM_AV2_API_DIR to a checkout of argoverse/av2-api to run")
+    log = Path(base) / _AV2_LOG
+    if not log.is_dir():
+        pytest.skip(f"{log}: not in this av2-api checkout")
+    return log
+
+
+def test_real_av2_boxes_hold_the_published_point_counts(av2_api_log: Path) -> None:
+    from pyarrow import feather
+
+    (scene,) = _scenes("av2", av2_api_log.parent)
+    ann = feather.read_table(av2_api_log / "annotations.feather")
+    ts = ann.column("timestamp_ns").to_numpy()
+    published = ann.column("num_interior_pts").to_numpy()
+    stamps = np.rint(scene.times() * 1e9).astype(np.int64)
+    checked = 0
+    for t, sw in zip(stamps, scene.sweeps(range(len(stamps)))):
+        rows = np.flatnonzero(np.abs(ts - t) < 1000)
+        assert len(sw.boxes) == len(rows) > 0
+        for b, n in zip(sw.boxes, published[rows]):
+            d = sw.points - b[:3]
+            c, s = np.cos(b[6]), np.sin(b[6])
+            local = np.stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1], d[:, 2]], -1)
+            inside = (np.abs(local) <= b[3:6] / 2).all(axis=1)
+            assert int(inside.sum()) == int(n), (int(t), b.tolist())
+            checked += 1
+    assert checked == 162
+
+
+def test_real_av2_labelled_cells_sit_in_their_boxes(av2_api_log: Path, tmp_path: Path) -> None:
+    """The first frame (no history): every road-user cell lies in a box of its class (within a
+    cell's diagonal); the log's bicycles are all parked (no BICYCLIST), so no cell is cyclist."""
+    size, cell = 128, 1 / 3
+    out = import_driving(
+        "av2",
+        av2_api_log.parent,
+        tmp_path / "ds",
+        fractions={"train": 1.0},
+        window_lengths={"train": 2},
+        workers=0,
+        progress=False,
+    )
+    data = open_split(load_manifest(out), "train")
+    (scene,) = _scenes("av2", av2_api_log.parent)
+    sw = next(scene.sweeps([0]))
+    frame = data[0, 0]
+    assert (data[0, :, CHANNEL_INDEX["cyclist"]] > STORAGE_SCALE // 2).sum() == 0
+    for name, code in (("vehicle", VEHICLE), ("pedestrian", PEDESTRIAN)):
+        rows, cols = np.nonzero(frame[CHANNEL_INDEX[name]] > STORAGE_SCALE // 2)
+        xy = np.stack([(cols + 0.5 - size / 2) * cell, (size / 2 - rows - 0.5) * cell], -1)
+        xy = xy + sw.sensor[:2]
+        footprint = (np.abs(xy[:, 0] - sw.sensor[0]) < 2.5) & (
+            np.abs(xy[:, 1] - sw.sensor[1]) < 1.0
+        )
+        xy = xy[~footprint]  # the ego, painted as a vehicle
+        assert len(xy) > 0
+        boxes = sw.boxes[sw.classes == code]
+        ok = np.zeros(len(xy), bool)
+        for b in boxes:
+            d = xy - b[:2]
+            c, s = np.cos(b[6]), np.sin(b[6])
+            lx, ly = c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]
+            ok |= (np.abs(lx) <= b[3] / 2 + cell) & (np.abs(ly) <= b[4] / 2 + cell)
+        assert ok.all(), (name, xy[~ok][:5].tolist())
+
+
+def test_av2_rider_overlap() -> None:
+    """A device is ridden when a rider cuboid overlaps it at the same timestamp (rotated
+    rectangles, heights), not when the rider is elsewhere or at another time."""
+    from ogm_lightning.data.sources.av2 import ridden
+
+    bike = [0.0, 0.0, 0.5, 1.8, 0.6, 1.0, 0.0]
+    boxes = np.array(
+        [
+            bike,
+            [0.2, 0.1, 0.9, 0.8, 0.6, 1.7, 0.3],  # 0: the rider on the bike
+            bike,
+            [0.0, 1.2, 0.9, 0.8, 0.6, 1.7, 0.0],  # 2: a rider beside it, 0.6 m apart
+            bike,
+            [1.1, 0.75, 0.9, 0.8, 0.2, 1.7, np.pi / 4],  # 4: corners near, no overlap
+            bike,
+            [0.0, 0.0, 0.9, 0.8, 0.6, 1.7, 0.0],  # 6: the rider, one frame later
+            [3.0, 0.0, 0.5, 1.8, 0.6, 1.0, np.pi / 2],
+            [3.0, 0.8, 0.9, 0.4, 0.4, 1.7, 0.0],  # 8: turned bike, rider over its end
+        ]
+    )
+    cats = np.array(["BICYCLE", "BICYCLIST"] * 5)
+    ts = np.array([0, 0, 1, 1, 2, 2, 3, 4, 5, 5])
+    got = ridden(boxes, cats, ts, {"BICYCLE": ["BICYCLIST"]})
+    assert got.tolist() == [True, False, False, False, False, False, False, False, True, False]

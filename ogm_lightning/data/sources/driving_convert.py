@@ -25,7 +25,7 @@ from typing import Any, Literal
 import numpy as np
 
 from ogm_lightning.channels import CHANNELS
-from ogm_lightning.data.dempster_shafer import EvidentialFuser, to_storage
+from ogm_lightning.data.dempster_shafer import STATIC, EvidentialFuser, to_storage
 from ogm_lightning.data.format import FORMAT_VERSION
 from ogm_lightning.data.geometry import se2_compose
 from ogm_lightning.data.sources._common import (
@@ -139,14 +139,23 @@ def fuse_sweep(fuser: EvidentialFuser, sw: Sweep, opts: _Options) -> np.ndarray:
     """Fuse one sweep and return the stored frame ``(7, H, W)`` uint8."""
     _check_sweep(sw)
     pts = np.asarray(sw.points[:, :3], dtype=np.float64)
-    keep = np.isfinite(pts).all(axis=1)
     if pts.shape[1] == 3:
-        keep &= height_mask(pts, float(sw.sensor[2]), opts.z_limits)
+        keep = height_mask(pts, float(sw.sensor[2]), opts.z_limits)  # False where z is not finite
+    else:
+        keep = np.ones(len(pts), dtype=bool)
+    if not np.isfinite(pts[:, :2]).all():
+        keep &= np.isfinite(pts[:, :2]).all(axis=1)
     pts = pts[keep]
-    codes = None
-    if opts.semantics:
-        codes = sw.codes[keep] if sw.codes is not None else label_points(pts, sw.boxes, sw.classes)
     sx, sy = float(sw.sensor[0]), float(sw.sensor[1])
+    codes = None
+    if opts.semantics and sw.codes is not None:
+        codes = sw.codes[keep]
+    elif opts.semantics:
+        # Only returns on the grid carry a label into it; the others only cast rays.
+        half = 0.5 * np.array(fuser.grid_shape[::-1]) * fuser.cell_size
+        on = (np.abs(pts[:, 0] - sx) <= half[0]) & (np.abs(pts[:, 1] - sy) <= half[1])
+        codes = np.full(len(pts), STATIC, dtype=np.int8)
+        codes[on] = label_points(pts[on], sw.boxes, sw.classes)
     pose = grid_pose(sw)
     fuser.update(pts[:, :2] - (sx, sy), codes, pose=pose)
     ch = fuser.channels()

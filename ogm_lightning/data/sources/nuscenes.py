@@ -16,7 +16,9 @@ directly. What is read:
   interpolated to each sweep's time along the instance's annotations (linear centre and size,
   slerp rotation) when the sweep lies between two of its annotations at most
   :data:`MAX_ANNOTATION_GAP` seconds apart; the class is ``instance`` → ``category.name`` through
-  the class map. Times are ``timestamp`` microseconds.
+  the class map, except that an annotation with the attribute ``cycle.without_rider``
+  (``attribute.json``, where the version has it) takes the class of the card's ``unridden`` entry
+  for its category (a parked bicycle is ``static``). Times are ``timestamp`` microseconds.
 """
 
 from __future__ import annotations
@@ -30,6 +32,7 @@ from typing import Any
 
 import numpy as np
 
+from ogm_lightning.data.dempster_shafer.labels import LABEL_CODES
 from ogm_lightning.data.sources.driving import (
     DrivingScene,
     DrivingSource,
@@ -42,6 +45,7 @@ from ogm_lightning.data.sources.rigid import (
     check_ego_rotation,
     check_rotation,
     invert,
+    quaternion_matrices,
     quaternion_matrix,
     rigid,
     slerp,
@@ -90,10 +94,18 @@ def _pose(rec: Mapping[str, Any], where: str, *, ego: bool) -> np.ndarray:
     w = f"{where} record {rec.get('token', '?')!r}"
     r = quaternion_matrix(_field(rec, "rotation", where), where=f"{w} 'rotation'")
     r = check_ego_rotation(r, where=w) if ego else check_rotation(r, where=w)
-    t = np.asarray(_field(rec, "translation", where), dtype=np.float64)
-    if t.shape != (3,) or not np.isfinite(t).all():
-        raise DataError(f"{w}: 'translation' should be 3 finite numbers (metres), got {t!r}")
+    t = _numbers(_field(rec, "translation", where), 3, f"{w} 'translation' (metres)")
     return rigid(r, t)
+
+
+def _numbers(value: Any, n: int, where: str) -> np.ndarray:
+    try:
+        v = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        v = np.zeros(0)
+    if v.shape != (n,) or not np.isfinite(v).all():
+        raise DataError(f"{where}: expected {n} finite numbers, got {value!r}")
+    return v
 
 
 class NuScenesScene(DrivingScene):
@@ -105,44 +117,59 @@ class NuScenesScene(DrivingScene):
         where: str,
         root: Path,
         sweeps: list[tuple[str, int, np.ndarray, np.ndarray]],
-        tracks: list[tuple[int, list[tuple[float, np.ndarray, np.ndarray, np.ndarray]]]],
+        tracks: list[list[tuple[float, np.ndarray, np.ndarray, np.ndarray, int]]],
         annotated: bool,
     ) -> None:
         self.name, self.where, self.root = name, where, root
         self._sweeps = sweeps  # (filename, timestamp µs, world_from_ego, ego_from_sensor)
-        self._tracks = tracks  # (code, [(t s, centre, size lwh, quaternion)])
+        # Annotations of all instances, by instance then time: (A,) times, (A, 3) centres,
+        # (A, 3) sizes l, w, h, (A, 4) quaternions, (A,) codes; instance i holds rows
+        # first[i] : first[i + 1].
+        rows = [a for anns in tracks for a in anns]
+        self._t = np.array([a[0] for a in rows], dtype=np.float64)
+        self._c = np.array([a[1] for a in rows], dtype=np.float64).reshape(-1, 3)
+        self._s = np.array([a[2] for a in rows], dtype=np.float64).reshape(-1, 3)
+        self._q = np.array([a[3] for a in rows], dtype=np.float64).reshape(-1, 4)
+        self._code = np.array([a[4] for a in rows], dtype=np.int8)
+        self._first = np.concatenate([[0], np.cumsum([len(anns) for anns in tracks])]).astype(
+            np.int64
+        )
         self.annotated = annotated
 
     def times(self) -> np.ndarray:
         return np.array([ts for _, ts, _, _ in self._sweeps], dtype=np.float64) * 1e-6
 
     def boxes_at(self, t: float, world_from_ego: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Ego-frame boxes ``(M, 7)`` and codes at time ``t`` s (interpolated, module docstring)."""
+        """Ego-frame boxes ``(M, 7)`` and codes at time ``t`` s (interpolated, module docstring),
+        for all instances at once."""
+        first, last = self._first[:-1], self._first[1:] - 1
+        if not len(first):
+            return np.zeros((0, 7)), np.zeros(0, np.int8)
+        tt = self._t
+        # the last annotation at or before t, per instance (times increase within an instance;
+        # instances follow each other, so a search of the instance's own offset time finds it)
+        span = float(tt.max() - tt.min()) + 10.0
+        key = np.repeat(np.arange(len(first)), np.diff(self._first)) * span + (tt - tt.min())
+        k = np.searchsorted(key, np.arange(len(first)) * span + (t - tt.min()), side="right") - 1
+        before = k < first
+        k = np.where(before & (np.abs(tt[first] - t) < 1e-4), first, k)
+        ok = (k >= first) & ~((k == last) & (t - tt[last] > 1e-4))
+        nxt = np.minimum(k + 1, last)
+        k, nxt = np.clip(k, 0, len(tt) - 1), np.clip(nxt, 0, len(tt) - 1)
+        t0, t1 = tt[k], tt[nxt]
+        gap = t1 - t0
+        interp = (nxt > k) & (gap <= MAX_ANNOTATION_GAP)
+        ok &= ~((nxt > k) & (gap > MAX_ANNOTATION_GAP) & (t - t0 > 1e-4))
+        k, nxt, t0, gap, interp = k[ok], nxt[ok], t0[ok], gap[ok], interp[ok]
+        a = np.where(interp, (t - t0) / np.where(gap > 0, gap, 1.0), 0.0)
+        centre = self._c[k] + a[:, None] * (self._c[nxt] - self._c[k])
+        size = self._s[k] + a[:, None] * (self._s[nxt] - self._s[k])
+        q = slerp(self._q[k], self._q[nxt], a)
         ego_from_world = invert(world_from_ego)
-        out, codes = [], []
-        for code, anns in self._tracks:
-            times = [a[0] for a in anns]
-            k = int(np.searchsorted(times, t, side="right")) - 1
-            if k < 0 and abs(times[0] - t) < 1e-4:
-                k = 0
-            if k < 0 or (k == len(anns) - 1 and t - times[-1] > 1e-4):
-                continue
-            if k == len(anns) - 1:
-                c, size, q = anns[k][1:]
-            else:
-                (t0, c0, s0, q0), (t1, c1, s1, q1) = anns[k], anns[k + 1]
-                if t1 - t0 > MAX_ANNOTATION_GAP:
-                    if t - t0 > 1e-4:
-                        continue
-                    c, size, q = c0, s0, q0
-                else:
-                    a = (t - t0) / (t1 - t0)
-                    c, size, q = c0 + a * (c1 - c0), s0 + a * (s1 - s0), slerp(q0, q1, a)
-            rot = ego_from_world[:3, :3] @ quaternion_matrix(q, where=f"{self.where} box")
-            centre = ego_from_world[:3, :3] @ c + ego_from_world[:3, 3]
-            out.append([*centre, *size, np.arctan2(rot[1, 0], rot[0, 0])])
-            codes.append(code)
-        return np.array(out, dtype=np.float64).reshape(-1, 7), np.array(codes, dtype=np.int8)
+        rot = ego_from_world[:3, :3] @ quaternion_matrices(q, where=f"{self.where} box")
+        centre = centre @ ego_from_world[:3, :3].T + ego_from_world[:3, 3]
+        yaw = np.arctan2(rot[:, 1, 0], rot[:, 0, 0])
+        return np.concatenate([centre, size, yaw[:, None]], axis=1), self._code[k]
 
     def sweeps(self, indices: Sequence[int]) -> Iterator[Sweep]:
         for i in indices:
@@ -193,6 +220,11 @@ def read_nuscenes(
     if not tdir.is_dir():
         raise DataError(f"{tdir}: no nuScenes table folder (is --version {version!r} right?)")
     t = {name: _load_table(tdir / f"{name}.json") for name in _TABLES}
+    # attributes (cycle.with_rider / cycle.without_rider) where the version has the table
+    attr_path = tdir / "attribute.json"
+    attrs = _load_table(attr_path) if attr_path.is_file() else []
+    attr_names = {r["token"]: str(r.get("name", "")) for r in attrs}
+    unridden = load_card("nuscenes")["unridden"]
     where = {name: str(tdir / f"{name}.json") for name in _TABLES}
     by_token = {name: {r["token"]: r for r in t[name]} for name in _TABLES}
     lidar_sensors = {r["token"] for r in t["sensor"] if r.get("channel") == channel}
@@ -261,21 +293,27 @@ def read_nuscenes(
                 raise DataError(f"{where['sample']}: 'next' points at unknown token {s_tok!r}")
             samples.append(s)
             s_tok = "" if s_tok == last else s.get("next", "")
-        per_instance: dict[str, list[tuple[float, np.ndarray, np.ndarray, np.ndarray]]] = (
+        per_instance: dict[str, list[tuple[float, np.ndarray, np.ndarray, np.ndarray, bool]]] = (
             defaultdict(list)
         )
         for s in samples:
             for a in anns_of_sample.get(s["token"], []):
                 aw = f"{where['sample_annotation']} record {a['token']!r}"
-                w, length, h = (float(v) for v in _field(a, "size", aw))
+                size = _numbers(_field(a, "size", aw), 3, f"{aw} 'size' (width, length, height)")
+                if (size <= 0).any():
+                    raise DataError(f"{aw}: 'size' should be positive metres, got {size.tolist()}")
+                w, length, h = size
+                centre = _numbers(_field(a, "translation", aw), 3, f"{aw} 'translation' (metres)")
                 q = np.asarray(_field(a, "rotation", aw), dtype=np.float64)
                 quaternion_matrix(q, where=f"{aw} 'rotation'")
+                names = {attr_names.get(tok, "") for tok in a.get("attribute_tokens") or []}
                 per_instance[str(_field(a, "instance_token", aw))].append(
                     (
                         int(s["timestamp"]) * 1e-6,
-                        np.asarray(_field(a, "translation", aw), dtype=np.float64),
+                        centre,
                         np.array([length, w, h]),
                         q,
+                        "cycle.without_rider" in names,
                     )
                 )
         cats = []
@@ -289,10 +327,15 @@ def read_nuscenes(
                 )
             cats.append(str(crec["name"]))
         codes = class_codes(cats, class_map, where=f"{where['category']} (scene {name!r})")
-        tracks = [
-            (int(c), sorted(anns, key=lambda a: a[0]))
-            for c, anns in zip(codes, per_instance.values())
-        ]
+        tracks = []
+        for cat, code, anns in zip(cats, codes, per_instance.values()):
+            parked = LABEL_CODES[unridden[cat]] if cat in unridden else int(code)
+            tracks.append(
+                [
+                    (t, c, sz, q, parked if no_rider else int(code))
+                    for t, c, sz, q, no_rider in sorted(anns, key=lambda a: a[0])
+                ]
+            )
         annotated = bool(t["sample_annotation"])
         chain = f"{where['sample_data']} ({channel} chain of scene {name!r})"
         out.append(NuScenesScene(name, chain, root, sweeps, tracks, annotated))

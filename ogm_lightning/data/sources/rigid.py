@@ -27,6 +27,7 @@ __all__ = [
     "check_ego_rotation",
     "check_rotation",
     "invert",
+    "quaternion_matrices",
     "quaternion_matrix",
     "rigid",
     "se2_of",
@@ -71,20 +72,54 @@ def quaternion_matrix(q: np.ndarray | list | tuple, *, where: str) -> np.ndarray
     )
 
 
-def slerp(q0: np.ndarray, q1: np.ndarray, t: float) -> np.ndarray:
-    """Spherical linear interpolation of unit quaternions ``(w, x, y, z)`` at ``t`` in ``[0, 1]``
-    (along the shorter arc)."""
-    q0 = np.asarray(q0, dtype=np.float64) / np.linalg.norm(q0)
-    q1 = np.asarray(q1, dtype=np.float64) / np.linalg.norm(q1)
-    d = float(np.dot(q0, q1))
-    if d < 0.0:
-        q1, d = -q1, -d
-    if d > 1.0 - 1e-9:
-        q = q0 + t * (q1 - q0)
-        return q / np.linalg.norm(q)
-    theta = np.arccos(min(d, 1.0))
-    s = np.sin(theta)
-    return (np.sin((1 - t) * theta) * q0 + np.sin(t * theta) * q1) / s
+def quaternion_matrices(q: np.ndarray, *, where: str) -> np.ndarray:
+    """Rotation matrices ``(N, 3, 3)`` of unit quaternions ``(N, 4)`` ``(w, x, y, z)``, built at
+    once for a whole table (the matrices of :func:`quaternion_matrix`).
+
+    Raises:
+        DataError: not ``(N, 4)`` finite numbers, or a row that is not a unit quaternion (names
+            ``where`` and the first bad row).
+    """
+    q = np.asarray(q, dtype=np.float64)
+    if q.ndim != 2 or q.shape[1] != 4:
+        raise DataError(f"{where}: expected quaternions (N, 4) = (w, x, y, z), got {q.shape}")
+    n = np.linalg.norm(q, axis=1)
+    bad = ~np.isfinite(q).all(axis=1) | (np.abs(n - 1.0) > QUATERNION_TOLERANCE)
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise DataError(
+            f"{where} row {i}: quaternion {q[i].tolist()} has norm {n[i]:.6g}; expected a unit "
+            "quaternion (w, x, y, z)"
+        )
+    w, x, y, z = (q / n[:, None]).T
+    return np.stack(
+        [
+            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+            np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+            np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
+        ],
+        axis=1,
+    )
+
+
+def slerp(q0: np.ndarray, q1: np.ndarray, t: float | np.ndarray) -> np.ndarray:
+    """Spherical linear interpolation of unit quaternions ``(..., 4)`` ``(w, x, y, z)`` at ``t``
+    (``(...)``, in ``[0, 1]``), along the shorter arc; rows broadcast."""
+    q0 = np.asarray(q0, dtype=np.float64)
+    q1 = np.asarray(q1, dtype=np.float64)
+    q0 = q0 / np.linalg.norm(q0, axis=-1, keepdims=True)
+    q1 = q1 / np.linalg.norm(q1, axis=-1, keepdims=True)
+    t = np.asarray(t, dtype=np.float64)[..., None]
+    d = (q0 * q1).sum(axis=-1, keepdims=True)
+    q1 = np.where(d < 0.0, -q1, q1)
+    d = np.abs(d)
+    near = d > 1.0 - 1e-9
+    theta = np.arccos(np.minimum(d, 1.0))
+    s = np.where(near, 1.0, np.sin(theta))
+    arc = (np.sin((1 - t) * theta) * q0 + np.sin(t * theta) * q1) / s
+    line = q0 + t * (q1 - q0)
+    line = line / np.linalg.norm(line, axis=-1, keepdims=True)
+    return np.where(near, line, arc)
 
 
 def check_rotation(r: np.ndarray, *, where: str) -> np.ndarray:
