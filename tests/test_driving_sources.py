@@ -802,14 +802,15 @@ def test_kitti_dropped_frames_cut_the_recording(tmp_path: Path) -> None:
 
 def test_malformed_records_give_one_message(tmp_path: Path, capsys) -> None:
     base = [
-        "--no-progress",
+        "--progress",
+        "false",
         "--workers",
         "0",
         "--fractions",
-        "train=1",
-        "--grid-size",
+        "{train: 1}",
+        "--fusion.grid_size",
         "16",
-        "--window",
+        "--window_lengths.train",
         "2",
     ]
     for field, value, message in (
@@ -823,7 +824,7 @@ def test_malformed_records_give_one_message(tmp_path: Path, capsys) -> None:
         rows[1][field] = value
         table.write_text(json.dumps(rows))
         rc, err = _cli(
-            ["prepare", "nuscenes", str(root), "--out", str(tmp_path / "o"), *base], capsys
+            ["prepare", "nuscenes", str(root), str(tmp_path / "o"), *base], capsys
         )
         assert rc == 2 and "Traceback" not in err and len(err.strip().splitlines()) == 1, err
         import re
@@ -835,7 +836,7 @@ def test_malformed_records_give_one_message(tmp_path: Path, capsys) -> None:
     raw = bytearray(lidar.read_bytes())
     raw[200:4200] = bytes(4000)
     lidar.write_bytes(bytes(raw))
-    rc, err = _cli(["prepare", "waymo", str(root), "--out", str(tmp_path / "ow"), *base], capsys)
+    rc, err = _cli(["prepare", "waymo", str(root), str(tmp_path / "ow"), *base], capsys)
     assert rc == 2 and "Traceback" not in err and "corrupt Parquet data" in err, err
     assert lidar.name in err
 
