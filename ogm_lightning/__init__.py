@@ -31,6 +31,8 @@ _EXPORTS: dict[str, str] = {
     "OutputMode": "ogm_lightning.models.output_modes",
     "build_output_mode": "ogm_lightning.models.output_modes",
     "warp_frames": "ogm_lightning.models.output_modes",
+    "ego_motion_baseline": "ogm_lightning.models.ego_motion",
+    "extrapolate_poses": "ogm_lightning.models.ego_motion",
     # losses
     "LOSSES": "ogm_lightning.losses",
     "build_loss": "ogm_lightning.losses",

@@ -6,21 +6,41 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from ogm_lightning.errors import ConfigError
+from ogm_lightning.errors import ConfigError, ShapeError
 from ogm_lightning.models import BackboneConfig, HeadSpec, Persistence, build_network
+from ogm_lightning.models.ego_motion import (
+    ego_box,
+    ego_motion_baseline,
+    extrapolate_poses,
+    keep_box,
+    sample,
+)
 from ogm_lightning.models.output_modes import (
     RESIDUAL_BOUNDS,
+    OutputMode,
     bounded_residual,
     occupancy_prior,
     warp_frames,
 )
 
 SMALL = BackboneConfig(num_hidden=[8, 8], filter_size=3, patch_size=4)
+SIMVP = BackboneConfig(name="simvp", patch_size=2, hid_s=8, hid_t=16, n_s=2, n_t=2)
 
 
 def _frames(b: int = 2, t: int = 10, size: int = 32, seed: int = 0) -> torch.Tensor:
     g = torch.Generator().manual_seed(seed)
     return torch.randint(0, 3, (b, t, 1, size, size), generator=g).float() / 2
+
+
+@pytest.mark.parametrize("mode", ["residual", "warp"])
+def test_untrained_chunk_model_predicts_its_window_s_last_frame(mode):
+    """SimVP maps K frames to the next K: every frame of a chunk is anchored on the last frame of
+    its window (frame 0 for the in-context chunk), so the future is Persistence's."""
+    net = build_network(SIMVP, ["occupancy"], ["occupancy"], [HeadSpec(1)], output=mode)
+    frames = _frames()
+    pred = net(frames, 5)
+    assert torch.equal(pred[:, 4:], Persistence()(frames, 5)[:, 4:])
+    assert torch.equal(pred[:, :4], frames[:, :1].expand(-1, 4, -1, -1, -1))
 
 
 @pytest.mark.parametrize("mode", ["residual", "warp"])
@@ -41,7 +61,12 @@ def test_direct_mode_keeps_the_state_dict_keys_and_adds_no_parameters():
     warp = build_network(SMALL, ["occupancy"], ["occupancy"], [HeadSpec(1)], output="warp")
     assert list(direct.state_dict()) == list(residual.state_dict())
     extra = set(warp.state_dict()) - set(direct.state_dict())
-    assert extra == {"heads.heads.1.net.0.weight", "heads.heads.1.net.0.bias"}  # the flow head
+    assert extra == {  # the object flow head and the ego increment head
+        "heads.heads.1.net.0.weight",
+        "heads.heads.1.net.0.bias",
+        "heads.heads.2.net.0.weight",
+        "heads.heads.2.net.0.bias",
+    }
 
 
 def test_integer_translation_is_reproduced_exactly():
@@ -111,7 +136,7 @@ def net_features(net, seq):
     def grab(_module, args, _out):
         feats["x"] = args[0]
 
-    handle = net.heads.register_forward_hook(grab)
+    handle = net.heads.heads[0].register_forward_hook(grab)
     try:
         net(seq, 4)
     finally:
@@ -171,3 +196,125 @@ def test_unknown_mode_or_bound_lists_the_valid_names():
 def test_anchored_mode_needs_an_occupancy_input():
     with pytest.raises(ConfigError, match="anchors on the fed occupancy frame"):
         build_network(SMALL, ["free"], ["free"], [HeadSpec(1)], output="residual")
+
+
+def _warp_net(backbone, resample="bilinear", **kw):
+    net = build_network(backbone, ["occupancy"], ["occupancy"], [HeadSpec(1)], output="warp")
+    net.heads.mode.resample = resample
+    for key, value in kw.items():
+        setattr(net.heads.mode, key, value)
+    return net
+
+
+def _driving_poses(b: int, t: int, seed: int = 0) -> torch.Tensor:
+    """``(B, T, 3)`` poses at constant speed and yaw rate, random per sequence, plus noise."""
+    g = torch.Generator().manual_seed(seed)
+    speed = 0.5 + torch.rand(b, 1, generator=g)  # metres per frame
+    rate = (torch.rand(b, 1, generator=g) - 0.5) * 0.2  # radians per frame
+    yaw = 3.0 + rate * torch.arange(t)  # crosses +pi
+    x = torch.cumsum(speed * torch.cos(yaw), dim=1)
+    y = torch.cumsum(speed * torch.sin(yaw), dim=1)
+    poses = torch.stack([x, y, torch.remainder(yaw + torch.pi, 2 * torch.pi) - torch.pi], dim=-1)
+    return poses + 0.01 * torch.randn(b, t, 3, generator=g)
+
+
+def _with_ego_box(frames: torch.Tensor) -> torch.Tensor:
+    frames = frames.clone()
+    c = frames.shape[-1] // 2
+    frames[..., c - 2 : c + 2, c - 3 : c + 3] = 1.0
+    return frames
+
+
+@pytest.mark.parametrize("resample", ["bilinear", "nearest", "splat"])
+@pytest.mark.parametrize("backbone", [SMALL, SIMVP], ids=["recurrent", "chunk"])
+def test_untrained_warp_moved_by_poses_is_the_ego_motion_baseline(backbone, resample):
+    frames = _with_ego_box(_frames())
+    poses = _driving_poses(2, frames.shape[1])
+    net = _warp_net(backbone, resample)
+    pred = net(frames, 5, poses=poses)
+    ref = ego_motion_baseline(frames[:, :5], 5, poses=poses, mode=resample, channels=["occupancy"])
+    torch.testing.assert_close(pred[:, 4:], ref, rtol=0, atol=1e-4)
+    assert ego_box(frames[:, :5, 0]).any()  # the box is in play
+    # future poses differ from the extrapolation only when asked for
+    other = poses.clone()
+    other[:, 5:, 1] += 1.0
+    torch.testing.assert_close(net(frames, 5, poses=other), pred, rtol=0, atol=0)
+    net.heads.mode.future_poses = True
+    assert (net(frames, 5, poses=other)[:, 4:] - pred[:, 4:]).abs().max() > 0.1
+
+
+def test_warp_by_a_known_rigid_motion_is_exact_and_reports_its_flow():
+    frames = _frames(b=1, t=8)
+    poses = torch.zeros(1, 8, 3)
+    poses[..., 0] = torch.arange(8.0)  # 1 m = 3 cells ahead per frame
+    net = _warp_net(SMALL)
+    pred = net(frames, 4, poses=poses)
+    last = frames[:, 3]
+    for k in range(1, 5):  # frame 3 + k: the world 3k cells closer, unknown where nothing was
+        expected = torch.full_like(last, 0.5)
+        expected[..., : 32 - 3 * k] = last[..., 3 * k :]
+        expected = keep_box(expected, last, ego_box(frames[:, :4, 0]))
+        torch.testing.assert_close(pred[:, 2 + k], expected, rtol=0, atol=1e-6)
+        flow = net.warp_flow[:, 2 + k]
+        torch.testing.assert_close(flow[:, 0], torch.full((1, 32, 32), -3.0 * k))
+        torch.testing.assert_close(flow[:, 1], torch.zeros(1, 32, 32))
+    assert net.warp_flow.shape == (1, 7, 2, 32, 32)
+
+
+@pytest.mark.parametrize("backbone", [SMALL, SIMVP], ids=["recurrent", "chunk"])
+@pytest.mark.parametrize("with_poses", [False, True])
+def test_each_future_frame_is_one_resampling_of_the_last_observed_frame(backbone, with_poses):
+    torch.manual_seed(0)
+    net = _warp_net(backbone)
+    for head in net.heads.heads[1:]:  # object flow and ego increment move; no correction
+        torch.nn.init.normal_(head.net[-1].weight, std=0.5)
+        torch.nn.init.normal_(head.net[-1].bias, std=0.5)
+    frames = _frames()
+    poses = _driving_poses(2, frames.shape[1]) if with_poses else None
+    with torch.no_grad():
+        pred = net(frames, 5, poses=poses)
+    flow = net.warp_flow
+    last = frames[:, 4]
+    pos = torch.stack(torch.meshgrid(torch.arange(32.0), torch.arange(32.0), indexing="xy"))
+    box = ego_box(frames[:, :5, 0])
+    for t in range(4, 9):
+        once = sample(last, pos - flow[:, t], "bilinear", torch.tensor([0.5]))
+        torch.testing.assert_close(pred[:, t], keep_box(once, last, box), rtol=0, atol=1e-5)
+    assert float(flow[:, 4:].abs().amax()) > 0.5  # it did move
+
+
+def test_accumulated_flow_composes_without_re_warping():
+    """Two steps of half a cell are one shift by a whole cell, exactly; re-warping the first
+    prediction would blur it."""
+    mode = OutputMode("warp", ["identity"], [["occupancy"]])
+    x = torch.rand(1, 1, 8, 12, generator=torch.Generator().manual_seed(3))
+    zero = torch.zeros(1, 1, 8, 12)
+    raw_flow = torch.zeros(1, 2, 8, 12)
+    raw_flow[:, 0] = torch.atanh(torch.tensor(0.5 / mode.max_flow))
+    raw = [zero, raw_flow, torch.zeros(1, 3, 8, 12)]
+    first, _, state, _ = mode.warp_step(raw, mode.start(x))
+    second, _, _, flow = mode.warp_step(raw, state)
+    expected = torch.full_like(x, 0.5)
+    expected[..., 1:] = x[..., :-1]
+    torch.testing.assert_close(second[..., 2:], expected[..., 2:], rtol=0, atol=1e-6)
+    torch.testing.assert_close(flow[:, 0, :, 2:], torch.ones(1, 8, 10), rtol=0, atol=1e-6)
+    rewarped = mode.warp_step(raw, mode.start(first))[0]
+    assert (rewarped[..., 2:] - expected[..., 2:]).abs().max() > 0.05
+
+
+def test_nearest_warp_passes_gradients_to_the_flow():
+    net = _warp_net(SMALL, "nearest")
+    frames = _frames()
+    pred = net(frames, 5)
+    F.l1_loss(pred, torch.roll(frames[:, 1:], 1, dims=-1)).backward()
+    assert float(net.heads.heads[1].net[-1].weight.grad.abs().sum()) > 0
+
+
+def test_poses_of_the_wrong_shape_are_refused():
+    net = _warp_net(SMALL)
+    with pytest.raises(ShapeError, match="poses must be"):
+        net(_frames(), 5, poses=torch.zeros(2, 3, 3))
+    net.heads.mode.future_poses = True
+    with pytest.raises(ShapeError, match="future_poses"):
+        net(_frames(), 5, poses=torch.zeros(2, 6, 3))
+    assert extrapolate_poses(torch.zeros(2, 5, 3), 5).shape == (2, 5, 3)

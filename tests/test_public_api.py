@@ -31,6 +31,8 @@ FUNCTIONS = {
     "load_manifest": ("root",),
     "build_output_mode": ("mode", "activations", "head_channels", "input_channels"),
     "warp_frames": ("frames", "flow"),
+    "ego_motion_baseline": ("context", "horizon"),
+    "extrapolate_poses": ("context_poses", "horizon"),
 }
 OTHERS = ("LOSSES", "MODELS", "ScheduledSampling", "OGMTask", "OGMDataModule", "OGMError")
 

@@ -42,9 +42,11 @@ __all__ = [
     "ego_motion_baseline",
     "estimate_shift",
     "extrapolate_poses",
+    "future_motion",
     "identity_map",
     "invert_map",
     "keep_box",
+    "map_points",
     "move_grid",
     "pose_cell_map",
     "relative_pose",
@@ -294,25 +296,37 @@ def move_grid(grid: Tensor, motion: CellMap, mode: str, fill: Tensor) -> Tensor:
 
 
 # ------------------------------------------------------------------------------------ ego box
-def ego_box(occupancy: Tensor, *, certain: float = 1 - 1e-3) -> Tensor:
+def ego_box(occupancy: Tensor, *, certain: float = 1 - 1e-3, window: float = 0.25) -> Tensor:
     """The ego's own footprint, ``(B, H, W)`` bool, found in the context grids.
 
     The cells occupied (``≥ certain``) in every context frame that are 4-connected to the
-    centre of the grid (where the ego's reference point sits, a cell corner for even sizes): the
-    footprint the worlds and importers paint into every frame. Empty when the centre is not
-    occupied throughout (e.g. a world without an ego footprint).
+    centre of the grid (where the ego's reference point sits, a cell corner for even sizes),
+    within a centred window of ``window`` times the grid's sides: the footprint the worlds and
+    importers paint into every frame. A sequence whose component reaches the window's edge (a
+    large region that stays occupied, not an ego) or whose centre is not occupied throughout (a
+    world without an ego footprint) gets no box.
 
     Args:
         occupancy: ``(B, τ, H, W)`` in [0, 1].
+        certain: occupancy from which a cell counts as occupied.
+        window: side of the search window as a fraction of the grid's sides.
     """
     if occupancy.dim() != 4:
         raise ShapeError(f"occupancy must be (B, τ, H, W), got {tuple(occupancy.shape)}")
     h, w = occupancy.shape[-2:]
-    candidate = (occupancy >= certain).all(dim=1)
-    seed = torch.zeros_like(candidate)
-    r0, c0 = (h - 1) // 2, (w - 1) // 2
-    seed[:, r0 : h // 2 + 1, c0 : w // 2 + 1] = True
-    box = seed & candidate
+    hh, hw = max(int(h * window / 2), 1), max(int(w * window / 2), 1)
+    r0, r1, c0, c1 = (
+        max(h // 2 - hh, 0),
+        min(h // 2 + hh, h),
+        max(w // 2 - hw, 0),
+        min(w // 2 + hw, w),
+    )
+    inside = torch.zeros(h, w, dtype=torch.bool, device=occupancy.device)
+    inside[r0:r1, c0:c1] = True
+    candidate = (occupancy >= certain).all(dim=1) & inside
+    box = torch.zeros_like(candidate)
+    box[:, (h - 1) // 2 : h // 2 + 1, (w - 1) // 2 : w // 2 + 1] = True
+    box = box & candidate
     kernel = torch.tensor([[0, 1, 0], [1, 1, 1], [0, 1, 0]], dtype=occupancy.dtype)
     kernel = kernel.to(occupancy.device).view(1, 1, 3, 3)
     for _ in range(h + w):
@@ -321,7 +335,10 @@ def ego_box(occupancy: Tensor, *, certain: float = 1 - 1e-3) -> Tensor:
         if torch.equal(grown, box):
             break
         box = grown
-    return box
+    edge = inside.clone()
+    edge[r0 + 1 : r1 - 1, c0 + 1 : c1 - 1] = False
+    touches = (box & edge).flatten(1).any(dim=1)
+    return box & ~touches.view(-1, 1, 1)
 
 
 def keep_box(moved: Tensor, last: Tensor, box: Tensor | None) -> Tensor:

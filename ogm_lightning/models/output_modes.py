@@ -16,10 +16,12 @@ pre-activation outputs ``raw`` to the prediction:
     last convolution starts at zero, so an untrained model *is* Persistence. The correction is
     bounded by :data:`RESIDUAL_BOUNDS` (``gated`` by default, see ``docs/output_modes.md``).
 ``warp``
-    a flow head (2 channels, zero-initialised, bounded to ``±max_flow`` cells per step) moves the
-    anchor by bilinear sampling (:func:`warp_frames`, the sampling of ``grid_sample``); cells sampled from outside
-    the grid read 0.5 (unknown), so unknown stays unknown unless evidence moves in. The warped
-    anchor then gets the residual correction, as in ``residual``.
+    the last observed frame moved, in one resampling per predicted frame, by the accumulated
+    motion: the ego's rigid motion (from the ego poses when the batch has them, else a small
+    zero-initialised head predicting an SE(2) increment per step) and a per-cell object flow on
+    top (2 channels, zero-initialised, bounded to ``±max_flow`` cells per step). Cells with no
+    source are unknown, the ego box stays in place; the moved anchor then gets the residual
+    correction, as in ``residual`` (see :meth:`OutputMode.warp_step` and ``docs/output_modes.md``).
 
 Anchors per channel, from what the model has at prediction time (its input is occupancy only):
 the occupancy channel's anchor is the fed occupancy frame ``o``; a semantic channel's anchor is
@@ -33,17 +35,31 @@ log-probability space (``log(anchor + 1e-3) + raw``, renormalised by the softmax
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
+from typing import NamedTuple
 
 import torch
 from torch import Tensor, nn
 
 from ogm_lightning.channels import OCCUPANCY
 from ogm_lightning.errors import ConfigError, unknown_name
+from ogm_lightning.models.ego_motion import (
+    RESAMPLING_MODES,
+    CellMap,
+    compose_maps,
+    identity_map,
+    invert_map,
+    keep_box,
+    map_points,
+    sample,
+    splat,
+    unknown_fill,
+)
 
 __all__ = [
     "OUTPUT_MODES",
     "RESIDUAL_BOUNDS",
     "OutputMode",
+    "WarpState",
     "bounded_residual",
     "build_output_mode",
     "occupancy_prior",
@@ -164,13 +180,47 @@ def warp_frames(frames: Tensor, flow: Tensor, *, outside: float = 0.5) -> Tensor
     return out
 
 
+class WarpState(NamedTuple):
+    """Where a frame of the ``warp`` rollout comes from: every predicted frame is one resampling of
+    its ``anchor`` (the last ground-truth frame fed before it).
+
+    Attributes:
+        anchor: ``(N, C, H, W)`` the anchors of the configured heads' channels from the anchor
+            frame's occupancy (:func:`occupancy_prior`).
+        rigid: cell map ``(lin (N, 2, 2), shift (N, 2))``: the cells of this frame → positions in
+            the anchor frame by the ego's motion alone (:mod:`~ogm_lightning.models.ego_motion`).
+        objects: ``(N, 2, H, W)`` accumulated object flow ``a`` in cells, in this frame's cells:
+            the content at cell ``x`` was at ``x − a(x)`` before the objects moved, i.e. at
+            ``rigid(x − a(x))`` in the anchor frame.
+    """
+
+    anchor: Tensor
+    rigid: CellMap
+    objects: Tensor
+
+
+def _positions(n: int, h: int, w: int, like: Tensor) -> Tensor:
+    """``(N, 2, H, W)`` absolute positions ``(col, row)`` of the cells."""
+    cols = torch.arange(w, dtype=like.dtype, device=like.device).view(1, w).expand(h, w)
+    rows = torch.arange(h, dtype=like.dtype, device=like.device).view(h, 1).expand(h, w)
+    return torch.stack([cols, rows]).unsqueeze(0).expand(n, 2, h, w)
+
+
+def _sample_field(field: Tensor, points: Tensor) -> Tensor:
+    """A vector field ``(N, 2, H, W)`` read bilinearly at ``points (N, 2, H, W)``, the border
+    repeated outside (an object flow continues past the grid's edge)."""
+    h, w = field.shape[-2:]
+    clamped = torch.stack([points[:, 0].clamp(0, w - 1), points[:, 1].clamp(0, h - 1)], dim=1)
+    return sample(field, clamped, "bilinear", field.new_zeros(2))
+
+
 class OutputMode(nn.Module):
     """From the heads' pre-activation outputs and the fed frame to one step's prediction.
 
     Built by :func:`build_output_mode`; :class:`~ogm_lightning.models.heads.OutputHeads` builds
-    the convolutions of the configured heads and of :attr:`extra_channels` (the flow head of
-    ``warp``), calls :meth:`initialise` on their last convolutions once, and :meth:`forward` at
-    every step.
+    the convolutions of the configured heads and of :attr:`extra_channels` (the object flow and
+    the ego increment of ``warp``), calls :meth:`initialise` on their last convolutions once, and
+    :meth:`forward` at every step (the rollouts call :meth:`warp_step` in ``warp``).
 
     Args:
         mode: one of :data:`OUTPUT_MODES`.
@@ -178,7 +228,18 @@ class OutputMode(nn.Module):
         head_channels: the channel names of each configured head.
         anchor_index: index of the occupancy channel in the fed frame ``(B, C_in, H, W)``.
         bound: residual bound for identity heads, a key of :data:`RESIDUAL_BOUNDS`.
-        max_flow: bound of the flow in cells per step (``warp``): ``max_flow · tanh(raw)``.
+        max_flow: bound of the object flow and of the learned ego translation in cells per step
+            (``warp``): ``max_flow · tanh(raw)``.
+        resample: how ``warp`` moves the anchor, a key of
+            :data:`~ogm_lightning.models.ego_motion.RESAMPLING_MODES`: ``bilinear`` gathers
+            bilinearly, ``nearest`` gathers the nearest cell (its gradient is the bilinear one,
+            a straight-through estimate), ``splat`` sends every anchor cell forward and conserves
+            occupied mass.
+        future_poses: ``warp`` moves by the batch's future ego poses (a planner's intent) instead
+            of the context poses extrapolated at constant velocity and yaw rate. Off by default;
+            a run using it must say so.
+        cell_size: metres per cell, the unit of the poses to cells.
+        max_yaw: bound of the learned ego yaw increment in radians per step.
     """
 
     def __init__(
@@ -189,25 +250,37 @@ class OutputMode(nn.Module):
         anchor_index: int = 0,
         bound: str = "gated",
         max_flow: float = 4.0,
+        resample: str = "bilinear",
+        future_poses: bool = False,
+        cell_size: float = 1 / 3,
+        max_yaw: float = 0.1,
     ) -> None:
         super().__init__()
         if mode not in OUTPUT_MODES:
             raise unknown_name("model.output", mode, list(OUTPUT_MODES))
         if bound not in RESIDUAL_BOUNDS:
             raise unknown_name("model.output_bound", bound, list(RESIDUAL_BOUNDS))
+        if resample not in RESAMPLING_MODES:
+            raise unknown_name("model.output_resample", resample, list(RESAMPLING_MODES))
         if len(activations) != len(head_channels):
             raise ConfigError("one activation per head is needed")
-        if max_flow <= 0:
-            raise ConfigError(f"max_flow must be > 0, got {max_flow}")
+        if max_flow <= 0 or max_yaw <= 0 or cell_size <= 0:
+            raise ConfigError(
+                f"max_flow, max_yaw and cell_size must be > 0, got {max_flow}, {max_yaw}, "
+                f"{cell_size}"
+            )
         self.mode, self.bound, self.max_flow = mode, bound, float(max_flow)
+        self.resample, self.future_poses = resample, bool(future_poses)
+        self.cell_size, self.max_yaw = float(cell_size), float(max_yaw)
         self.activations = list(activations)
         self.head_channels = [list(c) for c in head_channels]
         self.anchor_index = int(anchor_index)
 
     @property
     def extra_channels(self) -> list[int]:
-        """Channels of the extra heads this mode needs after the configured ones (warp: flow)."""
-        return [2] if self.mode == "warp" else []
+        """Channels of the extra heads this mode needs after the configured ones (warp: the object
+        flow, 2, and the ego increment, 3)."""
+        return [2, 3] if self.mode == "warp" else []
 
     @property
     def anchored(self) -> bool:
@@ -224,8 +297,108 @@ class OutputMode(nn.Module):
                 nn.init.zeros_(conv.bias)
 
     def flow(self, raw_flow: Tensor) -> Tensor:
-        """Bounded flow ``(B, 2, H, W)`` in cells from the flow head's raw output."""
+        """Bounded object flow ``(B, 2, H, W)`` in cells from the flow head's raw output."""
         return self.max_flow * torch.tanh(raw_flow)
+
+    def ego_increment(self, raw_ego: Tensor) -> CellMap:
+        """The learned ego motion of one step, a cell map ``(N, 2, 2)``, ``(N, 2)`` (cells of the
+        predicted frame → positions in the fed frame), from the ego head's raw output
+        ``(N, 3, H, W)`` averaged over the grid: translation ``max_flow · tanh`` cells, yaw
+        ``max_yaw · tanh`` radians; the identity at zero."""
+        z = raw_ego.mean(dim=(2, 3))
+        shift = self.max_flow * torch.tanh(z[:, :2])
+        yaw = self.max_yaw * torch.tanh(z[:, 2])
+        c, s = torch.cos(yaw), torch.sin(yaw)
+        lin = torch.stack([torch.stack([c, s], -1), torch.stack([-s, c], -1)], dim=-2)
+        return lin, shift
+
+    def anchors(self, last: Tensor) -> Tensor:
+        """``(N, sum C_k, H, W)`` anchors of the configured heads' channels from the fed frame."""
+        occ = last[:, self.anchor_index : self.anchor_index + 1]
+        return torch.cat([occupancy_prior(occ, ch) for ch in self.head_channels], dim=1)
+
+    def start(self, last: Tensor) -> WarpState:
+        """The :class:`WarpState` of a ground-truth frame ``last (N, C_in, H, W)``: its own
+        anchor, no motion."""
+        n, _, h, w = last.shape
+        return WarpState(self.anchors(last), identity_map((n,), last), last.new_zeros(n, 2, h, w))
+
+    def restart(self, state: WarpState, last: Tensor, truth: Tensor) -> WarpState:
+        """``state`` where ``truth (N,)`` is False, :meth:`start` of ``last`` where it is True
+        (the fed frame was ground truth: the accumulation starts again from it)."""
+        fresh = self.start(last)
+        t4 = truth.view(-1, 1, 1, 1)
+        return WarpState(
+            torch.where(t4, fresh.anchor, state.anchor),
+            (
+                torch.where(truth.view(-1, 1, 1), fresh.rigid[0], state.rigid[0]),
+                torch.where(truth.view(-1, 1), fresh.rigid[1], state.rigid[1]),
+            ),
+            torch.where(t4, fresh.objects, state.objects),
+        )
+
+    def warp_step(
+        self,
+        raw: Sequence[Tensor],
+        base: WarpState,
+        ego: CellMap | None = None,
+        box: Tensor | None = None,
+    ) -> tuple[Tensor, Tensor, WarpState, Tensor]:
+        """One ``warp`` prediction: the anchor of ``base`` resampled once by the accumulated
+        motion, then the bounded correction.
+
+        With ``f`` the step's object flow (cells of the predicted frame) and ``e`` the ego motion
+        from the predicted frame to the fed one (``ego``, else the learned
+        :meth:`ego_increment`), the accumulated object flow is
+        ``a(x) = f(x) + Rᵀ a_fed(e(x − f(x)))`` (``R`` the rotation of ``e``; with no ego motion
+        ``a(x) = f(x) + a_fed(x − f(x))``), the rigid map ``rigid_fed ∘ e``, and the prediction
+        reads the anchor at ``rigid(x − a(x))``. Cells with no source are unknown; the cells of
+        ``box`` keep the anchor's values.
+
+        Args:
+            raw: the heads' raw outputs, as :meth:`forward`.
+            base: the :class:`WarpState` of the fed frame.
+            ego: cell map ``(N, 2, 2)``, ``(N, 2)`` of the ego motion, or ``None`` (learned).
+            box: ``(N, H, W)`` bool ego box, or ``None``.
+
+        Returns:
+            ``(pred, logits, state, flow)``: the prediction and logits as :meth:`forward`, the
+            predicted frame's :class:`WarpState`, and ``flow (N, 2, H, W)``, the displacement
+            ``x − source(x)`` in cells from the anchor frame's cell to this frame's (ego motion
+            included).
+        """
+        n = len(self.activations)
+        self._check_raw(raw)
+        f = self.flow(raw[n])
+        e = ego if ego is not None else self.ego_increment(raw[n + 1])
+        b, _, h, w = f.shape
+        pos = _positions(b, h, w, f)
+        lin_e = e[0]
+        carried = _sample_field(base.objects, map_points(e, pos - f, h, w))
+        objects = f + torch.einsum("nji,njhw->nihw", lin_e, carried)
+        rigid = compose_maps(base.rigid, e)
+        source = map_points(rigid, pos - objects, h, w)
+        names = [c for ch in self.head_channels for c in ch]
+        fill = unknown_fill(names, f)
+        if self.resample == "splat":
+            back = map_points(invert_map(rigid), pos, h, w)
+            moved = splat(base.anchor, back + _sample_field(objects, back), fill)
+        else:
+            moved = sample(base.anchor, source, "bilinear", fill)
+            if self.resample == "nearest":
+                moved = moved + (sample(base.anchor, source, "nearest", fill) - moved).detach()
+        moved = keep_box(moved, base.anchor, box)
+        sizes = [len(ch) for ch in self.head_channels]
+        pred, logits = self._corrected(raw[:n], list(moved.split(sizes, dim=1)))
+        return pred, logits, WarpState(base.anchor, rigid, objects), pos - source
+
+    def _check_raw(self, raw: Sequence[Tensor]) -> None:
+        n = len(self.activations)
+        if len(raw) != n + len(self.extra_channels):
+            raise ConfigError(
+                f"output mode {self.mode!r} expects {n + len(self.extra_channels)} head outputs, "
+                f"got {len(raw)}"
+            )
 
     def forward(self, raw: Sequence[Tensor], last: Tensor | None) -> tuple[Tensor, Tensor]:
         """One step's prediction.
@@ -233,7 +406,9 @@ class OutputMode(nn.Module):
         Args:
             raw: the heads' pre-activation outputs, one ``(B, C_k, H, W)`` per configured head,
                 then one per :attr:`extra_channels`.
-            last: ``(B, C_in, H, W)``, the frame fed at this step (needed unless ``direct``).
+            last: ``(B, C_in, H, W)``, the frame fed at this step (needed unless ``direct``); in
+                ``warp`` it is taken as ground truth and moved by the learned motion of one step
+                (the rollouts call :meth:`warp_step` with the accumulated state instead).
 
         Returns:
             ``(pred, logits)``, each ``(B, sum C_k, H, W)`` over the configured heads: ``pred``
@@ -242,25 +417,23 @@ class OutputMode(nn.Module):
             ``direct``; in the anchored modes the raw correction for identity heads and the
             anchored logits for sigmoid / softmax heads (``activation(logits) == pred``).
         """
+        self._check_raw(raw)
         n = len(self.activations)
-        if len(raw) != n + len(self.extra_channels):
-            raise ConfigError(
-                f"output mode {self.mode!r} expects {n + len(self.extra_channels)} head outputs, "
-                f"got {len(raw)}"
-            )
         if not self.anchored:
             outs = [_activate(act, z) for act, z in zip(self.activations, raw)]
             return torch.cat(outs, dim=1), torch.cat(list(raw), dim=1)
         if last is None:
             raise ConfigError(f"output mode {self.mode!r} needs the fed frame (last=...)")
-        occ = last[:, self.anchor_index : self.anchor_index + 1]
-        anchors = [occupancy_prior(occ, ch) for ch in self.head_channels]
         if self.mode == "warp":
-            flow = self.flow(raw[n])
-            sizes = [a.shape[1] for a in anchors]
-            anchors = list(warp_frames(torch.cat(anchors, dim=1), flow).split(sizes, dim=1))
+            pred, logits, _, _ = self.warp_step(raw, self.start(last))
+            return pred, logits
+        sizes = [len(ch) for ch in self.head_channels]
+        return self._corrected(raw[:n], list(self.anchors(last).split(sizes, dim=1)))
+
+    def _corrected(self, raw: Sequence[Tensor], anchors: Sequence[Tensor]) -> tuple[Tensor, Tensor]:
+        """The anchors of the configured heads moved by their bounded corrections ``raw``."""
         outs, logits = [], []
-        for act, z, a in zip(self.activations, raw[:n], anchors):
+        for act, z, a in zip(self.activations, raw, anchors):
             if act == "identity":
                 outs.append(bounded_residual(a, z, self.bound))
                 logits.append(z)
@@ -292,8 +465,12 @@ def build_output_mode(
     *,
     bound: str = "gated",
     max_flow: float = 4.0,
+    resample: str = "bilinear",
+    future_poses: bool = False,
+    cell_size: float = 1 / 3,
 ) -> OutputMode:
-    """The :class:`OutputMode` of heads with these activations and channel names.
+    """The :class:`OutputMode` of heads with these activations and channel names (``bound``,
+    ``max_flow``, ``resample``, ``future_poses``, ``cell_size``: see :class:`OutputMode`).
 
     Raises:
         ConfigError: unknown ``mode`` / ``bound`` (listing the valid ones), or an anchored mode
@@ -308,4 +485,7 @@ def build_output_mode(
             f"{inputs} hold no {OCCUPANCY!r}"
         )
     index = inputs.index(OCCUPANCY) if OCCUPANCY in inputs else 0
-    return OutputMode(mode, activations, head_channels, index, bound=bound, max_flow=max_flow)
+    return OutputMode(
+        mode, activations, head_channels, index, bound=bound, max_flow=max_flow,
+        resample=resample, future_poses=future_poses, cell_size=cell_size,
+    )  # fmt: skip

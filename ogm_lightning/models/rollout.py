@@ -9,7 +9,10 @@ frames to features of the next ``K`` (:class:`ChunkRollout`). Everything else li
   predicted input channels (``feedback``) after it, or what a scheduled-sampling mask says;
 * the output heads and the turn of their outputs into the step's prediction
   (:meth:`Rollout.emit`, the single place the output mode, ``direct`` / ``residual`` / ``warp``
-  of :mod:`~ogm_lightning.models.output_modes`, acts);
+  of :mod:`~ogm_lightning.models.output_modes`, acts; :meth:`Rollout.emit_warp` in ``warp``);
+* in ``warp``, the state that makes every predicted frame one resampling of the last
+  ground-truth frame fed before it, the ego motion from optional ego poses
+  (:meth:`Rollout.warp_setup`), and the flow of the last forward (:attr:`Rollout.warp_flow`);
 * ``return_logits`` and auxiliary losses (:meth:`Rollout.auxiliary_losses`).
 
 Output layout of every backbone: predictions of frames ``1 … T − 1`` for ``T`` input frames.
@@ -24,8 +27,15 @@ import torch
 from torch import Tensor, nn
 
 from ogm_lightning.errors import ConfigError, ShapeError
+from ogm_lightning.models.ego_motion import (
+    CellMap,
+    ego_box,
+    extrapolate_poses,
+    pose_cell_map,
+    relative_pose,
+)
 from ogm_lightning.models.heads import HeadSpec, OutputHeads
-from ogm_lightning.models.output_modes import OutputMode
+from ogm_lightning.models.output_modes import OutputMode, WarpState
 from ogm_lightning.models.patches import fold_patches
 
 
@@ -89,6 +99,11 @@ class Rollout(nn.Module):
         self.head_specs = specs
         self.register_buffer("feedback_index", torch.tensor(fb, dtype=torch.long), persistent=False)
         self._aux: dict[str, Tensor] = {}
+        self.warp_flow: Tensor | None = None
+        """``warp``: the flow of the last forward, ``(B, T − 1, 2, H, W)`` in cells: at each
+        predicted frame, ``x − source(x)``, the displacement from the cell of the anchor frame
+        (the last ground-truth frame fed before it) that the frame reads at cell ``x``, ego
+        motion included, channels ``(col, row)``. ``None`` in the other modes."""
 
     def init_heads(
         self, features: int, patch_size: int | None = None, output: OutputMode | None = None
@@ -112,6 +127,75 @@ class Rollout(nn.Module):
             the rollout feeds back (its ``feedback`` channels) and what the model returns.
         """
         return self.heads(features, last=last)
+
+    @property
+    def warps(self) -> bool:
+        """Whether the output mode is ``warp``."""
+        return self.heads.mode.mode == "warp"
+
+    def emit_warp(
+        self, features: Tensor, base: WarpState, ego: CellMap | None, box: Tensor | None
+    ) -> tuple[Tensor, Tensor, WarpState, Tensor]:
+        """``warp``: the step's prediction from top features ``(N, F, h, w)`` and the state of the
+        fed frame, moved by ``ego`` (``None``: learned); see
+        :meth:`~ogm_lightning.models.output_modes.OutputMode.warp_step`."""
+        raw = [h(features) for h in self.heads.heads]
+        return self.heads.mode.warp_step(raw, base, ego, box)
+
+    def warp_setup(
+        self, frames: Tensor, context: int, poses: Tensor | None
+    ) -> tuple[Tensor | None, Tensor]:
+        """``warp``: the ego pose of every frame and the ego box.
+
+        Args:
+            frames: ``(B, T, C_in, H, W)``.
+            context: observed frames.
+            poses: ``None`` or ``(B, T_p, 3)`` ego poses ``(x, y, yaw)`` (metres, radians) of the
+                frames; the first ``context`` are read, and with the output mode's
+                ``future_poses`` the first ``T`` (``T_p ≥ T``), else the future is extrapolated
+                at constant velocity and yaw rate.
+
+        Returns:
+            ``(track, box)``: ``(B, T, 3)`` poses (``None`` without poses: the ego motion is
+            learned) and the ``(B, H, W)`` bool ego box found in the context frames.
+        """
+        mode = self.heads.mode
+        b, t_total = frames.shape[:2]
+        box = ego_box(frames[:, :context, mode.anchor_index])
+        if poses is None:
+            return None, box
+        need = t_total if mode.future_poses else context
+        if poses.dim() != 3 or poses.shape[0] != b or poses.shape[1] < need or poses.shape[2] != 3:
+            what = "future_poses reads every frame's" if mode.future_poses else "the context's"
+            raise ShapeError(
+                f"poses must be (B={b}, T >= {need}, 3) ({what} poses), got {tuple(poses.shape)}"
+            )
+        if mode.future_poses:
+            return poses[:, :t_total], box
+        ctx = poses[:, :context]
+        return torch.cat([ctx, extrapolate_poses(ctx, t_total - context)], dim=1), box
+
+    def ego_map(
+        self, track: Tensor | None, src: int, dst: Sequence[int], like: Tensor
+    ) -> CellMap | None:
+        """Cell maps ``(B, len(dst), 2, 2)``, ``(B, len(dst), 2)`` from the frames ``dst`` to the
+        frame ``src`` of the pose ``track`` (indices past its end read its last pose), in
+        ``like``'s dtype; ``None`` without a track."""
+        if track is None:
+            return None
+        idx = torch.tensor(dst, device=track.device).clamp(max=track.shape[1] - 1)
+        target = track.index_select(1, idx)
+        rel = relative_pose(track[:, src : src + 1].expand_as(target), target)
+        lin, shift = pose_cell_map(rel, self.heads.mode.cell_size)
+        return lin.to(like.dtype), shift.to(like.dtype)
+
+    @staticmethod
+    def fed_truth(t: int, use_gt: Tensor | None, context: int, b: int, like: Tensor) -> Tensor:
+        """``(B,)`` bool: whether step ``t`` reads the ground truth of frame ``t`` (the rule of
+        :meth:`step_input`)."""
+        if t == 0 or use_gt is None:
+            return torch.full((b,), t < context, dtype=torch.bool, device=like.device)
+        return use_gt[t - 1].reshape(b)
 
     def check_inputs(
         self, frames: Tensor, context: int, sampling_mask: Tensor | None
@@ -199,6 +283,7 @@ class RecurrentRollout(Rollout):
         *,
         sampling_mask: Tensor | None = None,
         return_logits: bool = False,
+        poses: Tensor | None = None,
     ) -> Tensor | tuple[Tensor, Tensor]:
         """Roll out the predictor.
 
@@ -211,25 +296,42 @@ class RecurrentRollout(Rollout):
                 truth frame ``t`` as input of step ``t``, False the model's own prediction of it.
                 Default: ground truth for ``t < context``, predictions afterwards.
             return_logits: also return the heads' pre-activation outputs.
+            poses: optional ``(B, T_p, 3)`` ego poses of the frames (``warp`` moves by them, see
+                :meth:`warp_setup`; the other modes ignore them).
 
         Returns:
             predictions of frames ``1 … T − 1``: ``(B, T − 1, out_channels, H, W)`` (and the logits
-            of the same shape when ``return_logits``).
+            of the same shape when ``return_logits``). In ``warp`` each prediction is one
+            resampling of the last ground-truth frame fed before it, and :attr:`warp_flow` holds
+            the flow.
         """
         use_gt = self.check_inputs(frames, context, sampling_mask)
         b, t_total = frames.shape[:2]
         p = self.patch_size
         state = self.initial_state(b, frames.shape[-2] // p, frames.shape[-1] // p, frames)
-        outputs, logits = [], []
+        warp = self.warps
+        track, box = self.warp_setup(frames, context, poses) if warp else (None, None)
+        outputs, logits, flows = [], [], []
         prev: Tensor | None = None
+        moved: WarpState | None = None
         for t in range(t_total - 1):
             x = self.step_input(frames, t, prev, use_gt, context)
             features, state = self.step(fold_patches(x, p), state)
-            out, logit = self.emit(features, x)
+            if warp:
+                mode = self.heads.mode
+                truth = self.fed_truth(t, use_gt, context, b, x)
+                base = mode.start(x) if moved is None else mode.restart(moved, x, truth)
+                ego = self.ego_map(track, t, [t + 1], x)
+                ego = None if ego is None else (ego[0][:, 0], ego[1][:, 0])
+                out, logit, moved, flow = self.emit_warp(features, base, ego, box)
+                flows.append(flow)
+            else:
+                out, logit = self.emit(features, x)
             outputs.append(out)
             logits.append(logit)
             prev = out
         self.finish(state)
+        self.warp_flow = torch.stack(flows, dim=1) if warp else None
         preds = torch.stack(outputs, dim=1)
         return (preds, torch.stack(logits, dim=1)) if return_logits else preds
 
@@ -270,6 +372,44 @@ class ChunkRollout(Rollout):
         out, logit = self.emit(features, last_k)
         return out.unflatten(0, (b, k)), logit.unflatten(0, (b, k))
 
+    def chunk_warp(
+        self, window: Tensor, base: WarpState, ego: CellMap | None, box: Tensor
+    ) -> tuple[Tensor, Tensor, list[WarpState], Tensor]:
+        """``warp``: the ``K`` frames after ``window (B, K, C_in, H, W)``, each one resampling of
+        the anchor of ``base`` (the state of the window's last frame) by the motion from that
+        frame (``ego``: ``(B, K, 2, 2)``, ``(B, K, 2)``, or ``None``: learned). Returns the
+        predictions and logits ``(B, K, out_channels, H, W)``, the ``K`` frames' states and their
+        flow ``(B, K, 2, H, W)``."""
+        b, k = window.shape[:2]
+        features = self.translate(window).flatten(0, 1)
+
+        def rep(x: Tensor) -> Tensor:
+            return x.unsqueeze(1).expand(b, k, *x.shape[1:]).flatten(0, 1)
+
+        base_k = WarpState(
+            rep(base.anchor), (rep(base.rigid[0]), rep(base.rigid[1])), rep(base.objects)
+        )
+        ego_k = None if ego is None else (ego[0].flatten(0, 1), ego[1].flatten(0, 1))
+        out, logit, moved, flow = self.emit_warp(features, base_k, ego_k, rep(box))
+
+        def frame(x: Tensor, j: int) -> Tensor:
+            return x.unflatten(0, (b, k))[:, j]
+
+        states = [
+            WarpState(
+                frame(moved.anchor, j),
+                (frame(moved.rigid[0], j), frame(moved.rigid[1], j)),
+                frame(moved.objects, j),
+            )
+            for j in range(k)
+        ]
+        return (
+            out.unflatten(0, (b, k)),
+            logit.unflatten(0, (b, k)),
+            states,
+            flow.unflatten(0, (b, k)),
+        )
+
     def forward(
         self,
         frames: Tensor,
@@ -277,6 +417,7 @@ class ChunkRollout(Rollout):
         *,
         sampling_mask: Tensor | None = None,
         return_logits: bool = False,
+        poses: Tensor | None = None,
     ) -> Tensor | tuple[Tensor, Tensor]:
         """Same contract as :meth:`RecurrentRollout.forward`; ``context`` must equal the chunk
         length the model was built with."""
@@ -287,12 +428,24 @@ class ChunkRollout(Rollout):
                 f"{type(self).__name__} maps {k} frames to {k} (built with context={k}); "
                 f"got context={context}"
             )
-        t_total = frames.shape[1]
+        b, t_total = frames.shape[:2]
+        warp = self.warps
+        track, box = self.warp_setup(frames, context, poses) if warp else (None, None)
+        mode = self.heads.mode
         preds: list[Tensor] = []
         logits: list[Tensor] = []
+        flows: list[Tensor] = []
+        states: list[WarpState] = []  # of the predicted frames 1, 2, ...
         if k > 1:  # frames 1 .. K-1 from a window of frame 0 repeated
             first = frames[:, 0]
-            out, logit = self.chunk(first.unsqueeze(1).expand(-1, k, -1, -1, -1), first)
+            window = first.unsqueeze(1).expand(-1, k, -1, -1, -1)
+            if warp:
+                ego = self.ego_map(track, 0, list(range(1, k + 1)), first)
+                out, logit, st, flow = self.chunk_warp(window, mode.start(first), ego, box)
+                states += st[: k - 1]
+                flows += flow[:, : k - 1].unbind(1)
+            else:
+                out, logit = self.chunk(window, first)
             preds += out[:, : k - 1].unbind(1)
             logits += logit[:, : k - 1].unbind(1)
         for start in range(k, t_total, k):  # frames start .. start+K-1
@@ -300,9 +453,20 @@ class ChunkRollout(Rollout):
                 self.step_input(frames, t, preds[t - 1] if t > 0 else None, use_gt, context)
                 for t in range(start - k, start)
             ]
-            out, logit = self.chunk(torch.stack(window, dim=1), window[-1])
             n = min(k, t_total - start)
+            if warp:
+                fed = start - 1
+                last = window[-1]
+                truth = self.fed_truth(fed, use_gt, context, b, last)
+                base = mode.start(last) if fed == 0 else mode.restart(states[fed - 1], last, truth)
+                ego = self.ego_map(track, fed, list(range(start, start + k)), last)
+                out, logit, st, flow = self.chunk_warp(torch.stack(window, dim=1), base, ego, box)
+                states += st[:n]
+                flows += flow[:, :n].unbind(1)
+            else:
+                out, logit = self.chunk(torch.stack(window, dim=1), window[-1])
             preds += out[:, :n].unbind(1)
             logits += logit[:, :n].unbind(1)
+        self.warp_flow = torch.stack(flows, dim=1) if warp else None
         pred = torch.stack(preds, dim=1)
         return (pred, torch.stack(logits, dim=1)) if return_logits else pred
