@@ -9,8 +9,10 @@ cyclists; the ego footprint left out), object precision. Prints one markdown tab
 over sequences where the metric has one.
 
     python benchmarks/ego_motion_resampling.py --sequences 200
+    python benchmarks/ego_motion_resampling.py --root ~/.cache/ogm_lightning/<key>  # a data set
 
-The data set is written once under ``--cache`` and reused.
+The data set is written once under ``--cache`` and reused; ``--root`` scores the ``test_long``
+split of an existing data set instead.
 """
 
 from __future__ import annotations
@@ -50,11 +52,12 @@ def main() -> None:
     ap.add_argument("--cache", type=Path, default=Path("/tmp/ogm_ego_motion_benchmark"))
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--batch", type=int, default=20)
+    ap.add_argument("--root", type=Path, default=None, help="score this data set's test_long")
     args = ap.parse_args()
     torch.set_num_threads(1)
 
     t0 = time.time()
-    root = dataset(args.cache, args.sequences, args.seed)
+    root = args.root or dataset(args.cache, args.sequences, args.seed)
     manifest = load_manifest(root)
     data = open_split(manifest, "test_long")
     ego = manifest.ego_mask()

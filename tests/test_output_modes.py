@@ -121,27 +121,11 @@ def test_a_short_training_run_learns_a_constant_translation():
         opt.step()
     with torch.no_grad():
         pred = net(seq, 4)
-        flow = net.heads.mode.flow(net.heads.heads[1](net_features(net, seq)))
     assert F.l1_loss(pred[:, 3], seq[:, 4]).item() < 0.25 * persistence
-    # interior flow ≈ (+1, 0) cells per frame
-    inner = flow[:, :, 3:-3, 3:-3]
+    # the motion of the last step (ego head and object flow together): interior ≈ (+1, 0) cells
+    inner = net.warp_flow[:, 3, :, 3:-3, 3:-3]
     assert abs(float(inner[:, 0].median()) - 1.0) < 0.2
     assert abs(float(inner[:, 1].median())) < 0.2
-
-
-def net_features(net, seq):
-    """Top features of the last context step (a re-run of the rollout up to it)."""
-    feats = {}
-
-    def grab(_module, args, _out):
-        feats["x"] = args[0]
-
-    handle = net.heads.heads[0].register_forward_hook(grab)
-    try:
-        net(seq, 4)
-    finally:
-        handle.remove()
-    return feats["x"]
 
 
 def test_gated_bound_stays_in_unit_interval_and_moves_certain_cells():
