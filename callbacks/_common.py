@@ -204,9 +204,9 @@ def rollouts(
             with torch.no_grad():
                 if plugin is not None:
                     with plugin.forward_context():
-                        preds, _ = pl_module(x, targets=y)
+                        preds, _ = pl_module(x)
                 else:
-                    preds, _ = pl_module(x, targets=y)
+                    preds, _ = pl_module(x)
             yield x, y, preds.float().clamp(0, 1)
     finally:
         pl_module.train(was_training)

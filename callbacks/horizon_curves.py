@@ -171,14 +171,7 @@ class HorizonCurves(Callback):
                 sync_on_compute=False,
             ).to(pl_module.device)
 
-        model, base = (
-            make(),
-            (
-                make()
-                if self.baseline and not getattr(pl_module, "observes_targets", False)
-                else None
-            ),
-        )
+        model, base = make(), (make() if self.baseline else None)
         ds = dm.dataset(self._split, self._frames)
         bs = self.batch_size or int(getattr(dm, "batch_size", 8))
         needs_sem = bool(getattr(model, "needs_semantics", False))
@@ -256,7 +249,4 @@ class HorizonCurves(Callback):
 
 
 def _model_name(pl_module: L.LightningModule) -> str:
-    if getattr(pl_module, "observes_targets", False):
-        return "persistence"
-    cfg = getattr(pl_module, "backbone_cfg", None)
-    return str(getattr(cfg, "name", None) or "model")
+    return str(getattr(pl_module, "model_name", None) or "model")

@@ -3,8 +3,8 @@
 # Persistence at initialisation; docs/output_modes.md); chosen by configs/ablation/anchored-search.yaml
 # (docs/results/anchored_search.md). The study presets (experiment/study_gpu*) set output: direct.
 # Loaded automatically by `python -m ogm_lightning fit|validate|test|predict`, followed by
-# trainer/callbacks.yaml (the one home of the callbacks list); any --config or --key value given on
-# the command line overrides both. GPU preset: experiment/study_gpu. How configs compose:
+# backbone/predrnnpp_cpu.yaml (the network: model.backbone) and trainer/callbacks.yaml (the one home
+# of the callbacks list); any --config or --key value given on the command line overrides them. GPU preset: experiment/study_gpu. How configs compose:
 # docs/configs.md.
 seed_everything: 0
 trainer:
@@ -20,11 +20,6 @@ trainer:
       offline: true
       group: default
 model:
-  backbone:
-    name: predrnnpp
-    num_hidden: [16, 16]
-    filter_size: 3
-    patch_size: 4
   heads:
     - name: occupancy
       channels: [occupancy]

@@ -26,33 +26,33 @@ args:
 runs:
   - name: predrnnpp_l1
     args:
-      model.backbone: {name: predrnnpp, num_hidden: [16, 16], filter_size: 3, patch_size: 4}
+      model.backbone: {class_path: ogm_lightning.models.PredRNNpp, init_args: {num_hidden: [16, 16], filter_size: 3, patch_size: 4}}
       model.heads: [{name: occupancy, channels: [occupancy], activation: identity, loss: {name: l1}}]
   - name: predrnnpp_ssim
     args:
-      model.backbone: {name: predrnnpp, num_hidden: [16, 16], filter_size: 3, patch_size: 4}
+      model.backbone: {class_path: ogm_lightning.models.PredRNNpp, init_args: {num_hidden: [16, 16], filter_size: 3, patch_size: 4}}
       model.heads: [{name: occupancy, channels: [occupancy], activation: identity, loss: {name: ssim, window_size: 11, padding: zeros, form: torchgeometry}}]
   - name: convlstm_l1
     args:
-      model.backbone: {name: convlstm, num_hidden: [16, 16], filter_size: 3, patch_size: 4}
+      model.backbone: {class_path: ogm_lightning.models.ConvLSTM, init_args: {num_hidden: [16, 16], filter_size: 3, patch_size: 4}}
       model.heads: [{name: occupancy, channels: [occupancy], activation: identity, loss: {name: l1}}]
   - name: convlstm_ssim
     args:
-      model.backbone: {name: convlstm, num_hidden: [16, 16], filter_size: 3, patch_size: 4}
+      model.backbone: {class_path: ogm_lightning.models.ConvLSTM, init_args: {num_hidden: [16, 16], filter_size: 3, patch_size: 4}}
       model.heads: [{name: occupancy, channels: [occupancy], activation: identity, loss: {name: ssim, window_size: 11, padding: zeros, form: torchgeometry}}]
   - name: simvp_l1
     args:
-      model.backbone: {name: simvp, patch_size: 4, hid_s: 16, hid_t: 64, n_s: 4, n_t: 4, mlp_ratio: 4.0}
+      model.backbone: {class_path: ogm_lightning.models.SimVP, init_args: {patch_size: 4, hid_s: 16, hid_t: 64, n_s: 4, n_t: 4, mlp_ratio: 4.0}}
       model.heads: [{name: occupancy, channels: [occupancy], activation: identity, loss: {name: l1}}]
   - name: simvp_ssim
     args:
-      model.backbone: {name: simvp, patch_size: 4, hid_s: 16, hid_t: 64, n_s: 4, n_t: 4, mlp_ratio: 4.0}
+      model.backbone: {class_path: ogm_lightning.models.SimVP, init_args: {patch_size: 4, hid_s: 16, hid_t: 64, n_s: 4, n_t: 4, mlp_ratio: 4.0}}
       model.heads: [{name: occupancy, channels: [occupancy], activation: identity, loss: {name: ssim, window_size: 11, padding: zeros, form: torchgeometry}}]
   - name: aaconvlstm_l1
     args:
-      model.backbone: {name: aaconvlstm, num_hidden: [16, 16], filter_size: 3, patch_size: 8, attention_horizon: 2, attention_heads: 1, attention_max_distance: 15}
+      model.backbone: {class_path: ogm_lightning.models.AAConvLSTM, init_args: {num_hidden: [16, 16], filter_size: 3, patch_size: 8, attention_horizon: 2, attention_heads: 1, attention_max_distance: 15}}
       model.heads: [{name: occupancy, channels: [occupancy], activation: identity, loss: {name: l1}}]
   - name: aaconvlstm_ssim
     args:
-      model.backbone: {name: aaconvlstm, num_hidden: [16, 16], filter_size: 3, patch_size: 8, attention_horizon: 2, attention_heads: 1, attention_max_distance: 15}
+      model.backbone: {class_path: ogm_lightning.models.AAConvLSTM, init_args: {num_hidden: [16, 16], filter_size: 3, patch_size: 8, attention_horizon: 2, attention_heads: 1, attention_max_distance: 15}}
       model.heads: [{name: occupancy, channels: [occupancy], activation: identity, loss: {name: ssim, window_size: 11, padding: zeros, form: torchgeometry}}]

@@ -4,12 +4,13 @@
 # runs on a 32x32 grid for 128x128 frames (relative positions exact up to 31 cells).
 model:
   backbone:
-    name: aaconvlstm
-    num_hidden: [64, 64, 64, 64]
-    filter_size: 3
-    patch_size: 4
-    attention_horizon: 4
-    attention_heads: 4
-    attention_key: 0.25
-    attention_value: 0.25
-    attention_max_distance: 31
+    class_path: ogm_lightning.models.AAConvLSTM
+    init_args:
+      num_hidden: [64, 64, 64, 64]
+      filter_size: 3
+      patch_size: 4
+      attention_horizon: 4
+      attention_heads: 4
+      attention_key: 0.25
+      attention_value: 0.25
+      attention_max_distance: 31

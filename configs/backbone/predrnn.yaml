@@ -2,7 +2,8 @@
 # size: 4 layers of 128, 5x5 filters, patch 4 (23.8 M parameters).
 model:
   backbone:
-    name: predrnn
-    num_hidden: [128, 128, 128, 128]
-    filter_size: 5
-    patch_size: 4
+    class_path: ogm_lightning.models.PredRNN
+    init_args:
+      num_hidden: [128, 128, 128, 128]
+      filter_size: 5
+      patch_size: 4

@@ -3,7 +3,8 @@
 # experiment/study_gpu (4 x 64). Usage: fit --config backbone/predrnnpp
 model:
   backbone:
-    name: predrnnpp
-    num_hidden: [128, 128, 128, 128]
-    filter_size: 5
-    patch_size: 4
+    class_path: ogm_lightning.models.PredRNNpp
+    init_args:
+      num_hidden: [128, 128, 128, 128]
+      filter_size: 5
+      patch_size: 4

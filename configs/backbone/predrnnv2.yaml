@@ -5,11 +5,12 @@
 # constant of 1000 steps, future inputs fall linearly from 0.5 to 0 over 4800.
 model:
   backbone:
-    name: predrnnv2
-    num_hidden: [128, 128, 128, 128]
-    filter_size: 5
-    patch_size: 4
-    decouple_beta: 0.1
+    class_path: ogm_lightning.models.PredRNNv2
+    init_args:
+      num_hidden: [128, 128, 128, 128]
+      filter_size: 5
+      patch_size: 4
+      decouple_beta: 0.1
   sampling:
     mode: reverse
     end: 0.0

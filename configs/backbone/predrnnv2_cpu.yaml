@@ -2,11 +2,12 @@
 # reverse scheduled sampling over default.yaml's 400-step decay.
 model:
   backbone:
-    name: predrnnv2
-    num_hidden: [16, 16]
-    filter_size: 3
-    patch_size: 4
-    decouple_beta: 0.1
+    class_path: ogm_lightning.models.PredRNNv2
+    init_args:
+      num_hidden: [16, 16]
+      filter_size: 3
+      patch_size: 4
+      decouple_beta: 0.1
   sampling:
     mode: reverse
     end: 0.0

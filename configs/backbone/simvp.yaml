@@ -4,11 +4,12 @@
 # 5 -> 15 feeds predictions back in chunks (docs/backbones.md).
 model:
   backbone:
-    name: simvp
-    patch_size: 1
-    hid_s: 64
-    hid_t: 512
-    n_s: 4
-    n_t: 8
-    mlp_ratio: 8.0
-    spatio_kernel: 3
+    class_path: ogm_lightning.models.SimVP
+    init_args:
+      patch_size: 1
+      hid_s: 64
+      hid_t: 512
+      n_s: 4
+      n_t: 8
+      mlp_ratio: 8.0
+      spatio_kernel: 3

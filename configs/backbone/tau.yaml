@@ -3,12 +3,13 @@
 # divergence regulariser weight 0.1. Maps 5 frames to 5; 5 -> 15 in chunks (docs/backbones.md).
 model:
   backbone:
-    name: tau
-    patch_size: 1
-    hid_s: 64
-    hid_t: 512
-    n_s: 4
-    n_t: 8
-    mlp_ratio: 8.0
-    spatio_kernel: 3
-    divergence_alpha: 0.1
+    class_path: ogm_lightning.models.TAU
+    init_args:
+      patch_size: 1
+      hid_s: 64
+      hid_t: 512
+      n_s: 4
+      n_t: 8
+      mlp_ratio: 8.0
+      spatio_kernel: 3
+      divergence_alpha: 0.1

@@ -7,7 +7,8 @@
 # convolutions), so this preset uses 64,64,64,64 without layer norm, a CPU/GPU-friendly choice of
 # ours, NOT the reference default: the PredRNN++ reference implementation uses 128,64,64,64 with
 # layer norm, offered as the overlay experiment/study_gpu_reference (give it after this file). For
-# the other reading (12 feature channels per layer) set model.backbone.num_hidden [12,12,12,12].
+# the other reading (12 feature channels per layer) set model.backbone.init_args.num_hidden
+# [12,12,12,12].
 #
 # Epochs. 32 batches of 16 = 512 windows per epoch, drawn uniformly WITH REPLACEMENT from the
 # train split (data.train_samples, a RandomSampler(replacement=True)): the built-in synthetic
@@ -35,9 +36,10 @@ trainer:
 model:
   output: direct  # the study's PredRNN++ predicts frames, not a change of the last one
   lr: 0.001
-  backbone:
-    num_hidden: [64, 64, 64, 64]
-    filter_size: 5
+  backbone:  # init_args of the default class, PredRNN++ (backbone/predrnnpp_cpu)
+    init_args:
+      num_hidden: [64, 64, 64, 64]
+      filter_size: 5
   sampling:
     mode: linear
     start: 1.0

@@ -7,5 +7,6 @@ model:
   output: direct  # the study's PredRNN++ predicts frames, not a change of the last one
   lr: 0.001
   backbone:
-    num_hidden: [128, 64, 64, 64]
-    layer_norm: true
+    init_args:
+      num_hidden: [128, 64, 64, 64]
+      layer_norm: true

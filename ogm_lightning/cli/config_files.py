@@ -23,8 +23,9 @@ from ogm_lightning.resources import (
 )
 
 SUBCOMMANDS = ("fit", "validate", "test", "predict")
-#: the shipped configs applied before any --config, in order (the callbacks list has one home)
-DEFAULT_CONFIGS = ("default.yaml", "trainer/callbacks.yaml")
+#: the shipped configs applied before any --config, in order (the default network and the
+#: callbacks list each have one home)
+DEFAULT_CONFIGS = ("default.yaml", "backbone/predrnnpp_cpu.yaml", "trainer/callbacks.yaml")
 
 
 def head_preset(name: str) -> list[dict[str, Any]]:

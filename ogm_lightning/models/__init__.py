@@ -1,11 +1,21 @@
-"""Models: plain ``nn.Module`` predictors usable without Lightning."""
+"""Models: plain ``nn.Module`` predictors usable without Lightning.
+
+Importing this package registers every backbone in :data:`MODELS` (each model's file holds its
+``@register_model``).
+"""
 
 from __future__ import annotations
 
 from ogm_lightning.models.aaconvlstm import AAConvLSTM
 from ogm_lightning.models.cells import GHU, CausalLSTMCell, ConvLSTMCell, SpatioTemporalLSTMCell
 from ogm_lightning.models.convlstm import ConvLSTM
-from ogm_lightning.models.factory import MODELS, BackboneConfig, build_network, model_class
+from ogm_lightning.models.factory import (
+    MODELS,
+    BackboneFactory,
+    build_network,
+    model_class,
+    register_model,
+)
 from ogm_lightning.models.heads import HeadSpec, OutputHead, OutputHeads
 from ogm_lightning.models.output_modes import (
     OUTPUT_MODES,
@@ -25,7 +35,7 @@ from ogm_lightning.models.simvp import TAU, SimVP
 __all__ = [
     "AAConvLSTM",
     "GHU",
-    "BackboneConfig",
+    "BackboneFactory",
     "MODELS",
     "OUTPUT_MODES",
     "RESIDUAL_BOUNDS",
@@ -49,6 +59,7 @@ __all__ = [
     "SpatioTemporalLSTMCell",
     "TAU",
     "build_network",
+    "register_model",
     "ScheduledSampling",
     "fold_patches",
     "model_class",

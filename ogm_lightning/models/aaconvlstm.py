@@ -9,6 +9,7 @@ from torch import Tensor, nn
 
 from ogm_lightning.errors import ConfigError
 from ogm_lightning.models.attention import TAAConvLSTMCell
+from ogm_lightning.models.factory import register_model
 from ogm_lightning.models.heads import HeadSpec
 from ogm_lightning.models.output_modes import OutputMode
 from ogm_lightning.models.rollout import RecurrentRollout, check_filter_and_patch, check_widths
@@ -17,6 +18,7 @@ History = list[tuple[Tensor, Tensor]]
 State = tuple[list[Tensor], list[Tensor], list[History], int]
 
 
+@register_model("aaconvlstm")
 class AAConvLSTM(RecurrentRollout):
     """Layer ``k`` is a :class:`~ogm_lightning.models.attention.TAAConvLSTMCell` of width
     ``num_hidden[k]`` reading the hidden state of the layer below (the folded frame for the
@@ -25,7 +27,8 @@ class AAConvLSTM(RecurrentRollout):
     as the other recurrent backbones do, so that the comparison changes only the cell.
 
     Args:
-        in_channels, out_channels, num_hidden, filter_size, patch_size, heads, feedback: as
+        in_channels, out_channels, num_hidden, filter_size, patch_size, heads, feedback, output,
+            context: as
             :class:`~ogm_lightning.models.PredRNNpp`.
         attention_horizon: past hidden states attended to (4 in the public configs).
         attention_heads: attention heads (4 in the public configs).
@@ -50,6 +53,7 @@ class AAConvLSTM(RecurrentRollout):
         attention_value: float = 0.25,
         attention_max_distance: int = 32,
         output: OutputMode | None = None,
+        context: int = 5,
     ) -> None:
         num_hidden = check_widths(num_hidden)
         check_filter_and_patch(filter_size, patch_size)

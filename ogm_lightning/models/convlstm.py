@@ -7,6 +7,7 @@ from collections.abc import Sequence
 from torch import Tensor, nn
 
 from ogm_lightning.models.cells import ConvLSTMCell
+from ogm_lightning.models.factory import register_model
 from ogm_lightning.models.heads import HeadSpec
 from ogm_lightning.models.output_modes import OutputMode
 from ogm_lightning.models.rollout import RecurrentRollout, check_filter_and_patch, check_widths
@@ -14,12 +15,14 @@ from ogm_lightning.models.rollout import RecurrentRollout, check_filter_and_patc
 State = tuple[list[Tensor], list[Tensor]]
 
 
+@register_model("convlstm")
 class ConvLSTM(RecurrentRollout):
     """Layer ``k`` is a :class:`ConvLSTMCell` of width ``num_hidden[k]`` reading the hidden state
     of the layer below (the folded frame for the bottom one); the heads read the top hidden state.
 
     Args: as :class:`~ogm_lightning.models.PredRNNpp` (``in_channels``, ``out_channels``,
-    ``num_hidden``, ``filter_size``, ``patch_size``, ``layer_norm``, ``heads``, ``feedback``).
+    ``num_hidden``, ``filter_size``, ``patch_size``, ``layer_norm``, ``heads``, ``feedback``,
+    ``output``, ``context``).
     """
 
     def __init__(
@@ -33,6 +36,7 @@ class ConvLSTM(RecurrentRollout):
         heads: Sequence[HeadSpec] | None = None,
         feedback: Sequence[int] | None = None,
         output: OutputMode | None = None,
+        context: int = 5,
     ) -> None:
         num_hidden = check_widths(num_hidden)
         check_filter_and_patch(filter_size, patch_size)

@@ -1,118 +1,173 @@
-"""Build a predictor from its config: the registry :data:`MODELS`, :class:`BackboneConfig` and
-:func:`build_network`."""
+"""How a task builds its predictor: the registry :data:`MODELS`, the construction contract
+:class:`BackboneFactory` and :func:`build_network`.
+
+A backbone is a :class:`~ogm_lightning.models.rollout.Rollout` subclass whose constructor
+signature is its configuration. The task supplies the keywords it owns (:data:`TASK_ARGUMENTS`);
+every other constructor parameter is the backbone's own option, set in a config as
+``model.backbone: {class_path: SimVP, init_args: {hid_s: 64}}``.
+"""
 
 from __future__ import annotations
 
-import inspect
-from collections.abc import Sequence
-from dataclasses import dataclass, field, fields
+import functools
+import importlib
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any, Protocol, TypeVar
 
 from torch import nn
 
 from ogm_lightning.errors import ConfigError, unknown_name
-from ogm_lightning.models.aaconvlstm import AAConvLSTM
-from ogm_lightning.models.convlstm import ConvLSTM
 from ogm_lightning.models.heads import HeadSpec
-from ogm_lightning.models.output_modes import build_output_mode
-from ogm_lightning.models.persistence import Persistence
-from ogm_lightning.models.predrnn import PredRNN, PredRNNv2
-from ogm_lightning.models.predrnnpp import PredRNNpp
-from ogm_lightning.models.simvp import TAU, SimVP
+from ogm_lightning.models.output_modes import OutputMode, build_output_mode
+from ogm_lightning.models.rollout import Rollout
 
-MODELS: dict[str, type[nn.Module]] = {
-    "predrnnpp": PredRNNpp,
-    "convlstm": ConvLSTM,
-    "predrnn": PredRNN,
-    "predrnnv2": PredRNNv2,
-    "simvp": SimVP,
-    "tau": TAU,
-    "aaconvlstm": AAConvLSTM,
-    "persistence": Persistence,
-}
-"""Registry: backbone name -> model class."""
+MODELS: dict[str, type[Rollout]] = {}
+"""Registry: short name -> backbone class, filled by :func:`register_model` in each model's file."""
+
+TASK_ARGUMENTS = ("in_channels", "out_channels", "heads", "feedback", "output", "context")
+"""The constructor keywords the task passes to every backbone (:class:`BackboneFactory`)."""
+
+_R = TypeVar("_R", bound=type[Rollout])
 
 
-def model_class(name: str) -> type[nn.Module]:
+def register_model(name: str) -> Callable[[_R], _R]:
+    """Class decorator: register a backbone under the short name ``name`` in :data:`MODELS`.
+
+    Raises:
+        ConfigError: ``name`` already names another class.
+    """
+
+    def add(cls: _R) -> _R:
+        if name in MODELS and MODELS[name] is not cls:
+            raise ConfigError(f"model name {name!r} is already registered for {MODELS[name]}")
+        MODELS[name] = cls
+        return cls
+
+    return add
+
+
+def model_class(name: str) -> type[Rollout]:
     """Class registered under ``name``; unknown names raise a ConfigError listing the valid ones."""
     if name not in MODELS:
         raise unknown_name("model", name, list(MODELS))
     return MODELS[name]
 
 
-@dataclass
-class BackboneConfig:
-    """Which predictor to build and its architecture (defaults = ``configs/default.yaml``, sized
-    for a CPU; ``configs/backbone/<name>.yaml`` hold the papers' sizes).
+class BackboneFactory(Protocol):
+    """What ``OGMTask(backbone=...)`` takes: a callable that builds the network from the keywords
+    the task owns. A backbone class is one, so is ``functools.partial(SimVP, hid_s=16)``; in a
+    config, ``{class_path: SimVP, init_args: {...}}`` (jsonargparse binds the class's other
+    parameters, so an option the class does not take is an error naming the class).
 
-    Each backbone reads the fields its constructor names; setting a field it does not read to
-    anything but its default is a ConfigError.
-
-    Args:
-        name: a key of :data:`MODELS`: ``predrnnpp``, ``convlstm``, ``predrnn``, ``predrnnv2``,
-            ``simvp``, ``tau``, ``aaconvlstm`` or ``persistence``.
-        num_hidden: widths of the recurrent layers, bottom to top (recurrent backbones).
-        filter_size: odd kernel size of the recurrent convolutions (recurrent backbones).
-        patch_size: frames are folded into patches of this side before the first layer.
-        layer_norm: normalise the cells' convolutions (predrnnpp, convlstm, predrnn, predrnnv2).
-        compile: compile each cell with ``torch.compile`` (predrnnpp; the same maths and
-            parameter names; the first steps pay the compilation, tens of seconds on a CPU).
-        hid_s, hid_t: encoder/decoder and translator widths (simvp, tau).
-        n_s, n_t: encoder layers (even) and translator blocks (simvp, tau).
-        mlp_ratio: translator MLP expansion (simvp, tau).
-        spatio_kernel: encoder/decoder kernel size (simvp, tau).
-        decouple_beta: weight of PredRNN-V2's memory-decoupling loss (predrnnv2).
-        divergence_alpha: weight of TAU's differential divergence regulariser (tau).
-        attention_horizon, attention_heads, attention_key, attention_value,
-            attention_max_distance: the attention of the attention-augmented ConvLSTM
-            (aaconvlstm; see :class:`~ogm_lightning.models.AAConvLSTM`).
+    Keywords:
+        in_channels: channels of an input frame, ``C_in`` of the ``(B, T, C_in, H, W)`` input.
+        out_channels: channels of an output frame, ``C_target`` (the heads' channels summed).
+        heads: one :class:`HeadSpec` per head, in target-channel order.
+        feedback: for each input channel, the index of the output channel fed back in its place
+            once the context is over.
+        output: the output mode of the heads (:mod:`~ogm_lightning.models.output_modes`).
+        context: observed frames; the chunk length of a
+            :class:`~ogm_lightning.models.rollout.ChunkRollout` (a recurrent backbone reads the
+            context per call and ignores it here).
     """
 
-    name: str = "predrnnpp"
-    num_hidden: list[int] = field(default_factory=lambda: [16, 16])
-    filter_size: int = 3
-    patch_size: int = 4
-    layer_norm: bool = False
-    compile: bool = False
-    hid_s: int = 16
-    hid_t: int = 64
-    n_s: int = 4
-    n_t: int = 4
-    mlp_ratio: float = 4.0
-    spatio_kernel: int = 3
-    decouple_beta: float = 0.1
-    divergence_alpha: float = 0.1
-    attention_horizon: int = 2
-    attention_heads: int = 1
-    attention_key: float = 0.25
-    attention_value: float = 0.25
-    attention_max_distance: int = 32
+    def __call__(
+        self,
+        *,
+        in_channels: int,
+        out_channels: int,
+        heads: Sequence[HeadSpec],
+        feedback: Sequence[int],
+        output: OutputMode,
+        context: int,
+    ) -> Rollout: ...
 
 
-def backbone_kwargs(backbone: BackboneConfig, cls: type[nn.Module]) -> dict[str, object]:
-    """The fields of ``backbone`` that ``cls``'s constructor takes.
+def factory_from_config(value: Any, where: str = "model.backbone") -> Callable[..., Rollout]:
+    """A backbone factory from any form ``OGMTask`` accepts.
+
+    * a callable (a class, a ``functools.partial``, what jsonargparse builds from a config);
+    * a registered short name, ``"simvp"``;
+    * a mapping ``{class_path: NAME_OR_PATH, init_args: {...}}``, the form checkpoints hold:
+      ``NAME_OR_PATH`` is a registered short name, a class name of :mod:`ogm_lightning.models`
+      or a dotted import path.
 
     Raises:
-        ConfigError: a field set away from its default that ``cls`` does not take.
+        ConfigError: naming ``where``: an unknown name, a path that does not import, a class that
+            is not a :class:`Rollout`, or init_args naming options the class does not take.
     """
-    params = inspect.signature(cls.__init__).parameters
-    default = BackboneConfig()
-    kwargs: dict[str, object] = {}
-    for f in fields(BackboneConfig):
-        if f.name == "name":
-            continue
-        value = getattr(backbone, f.name)
-        if f.name in params:
-            kwargs[f.name] = value
-        elif value != getattr(default, f.name):
+    if isinstance(value, str):
+        return model_class(value)
+    if isinstance(value, Mapping):
+        unknown = sorted(set(value) - {"class_path", "init_args"})
+        if unknown or "class_path" not in value:
             raise ConfigError(
-                f"model.backbone.{f.name}={value!r} is not used by backbone {backbone.name!r}; "
-                f"it takes {', '.join(n for n in params if hasattr(default, n)) or 'no options'}"
+                f"{where}: expected {{class_path: ..., init_args: {{...}}}}, got keys {sorted(value)}"
             )
-    return kwargs
+        cls = _import_class(str(value["class_path"]), where)
+        init_args = dict(value.get("init_args") or {})
+        taken = sorted(set(init_args) & set(TASK_ARGUMENTS))
+        if taken:
+            raise ConfigError(f"{where}: {taken} are set by the task, not in init_args")
+        _check_options(cls, init_args, where)
+        return functools.partial(cls, **init_args) if init_args else cls
+    if callable(value):
+        return value
+    raise ConfigError(f"{where}: expected a backbone class, factory or class_path, got {value!r}")
+
+
+def factory_config(factory: Callable[..., Rollout]) -> dict[str, Any] | None:
+    """``{class_path, init_args}`` of a class or a ``functools.partial`` of one (the form saved in
+    checkpoint hyper-parameters); ``None`` for another callable."""
+    func, kwargs = factory, {}
+    while isinstance(func, functools.partial):
+        if func.args:
+            return None
+        kwargs = {**func.keywords, **kwargs}
+        func = func.func
+    if not isinstance(func, type):
+        return None
+    return {"class_path": f"{func.__module__}.{func.__qualname__}", "init_args": kwargs}
+
+
+def model_name(net: nn.Module) -> str:
+    """The short name of ``net``'s class in :data:`MODELS`, else its class name (a user's own)."""
+    for name, cls in MODELS.items():
+        if type(net) is cls:
+            return name
+    return type(net).__name__
+
+
+def _import_class(path: str, where: str) -> type[Rollout]:
+    if path in MODELS:
+        return MODELS[path]
+    module, _, name = path.rpartition(".")
+    try:
+        obj = getattr(importlib.import_module(module or "ogm_lightning.models"), name)
+    except (ImportError, AttributeError) as e:
+        raise ConfigError(f"{where}: class_path {path!r} does not import ({e})") from None
+    if not (isinstance(obj, type) and issubclass(obj, Rollout)):
+        raise ConfigError(f"{where}: class_path {path!r} is not a Rollout subclass")
+    return obj
+
+
+def _check_options(cls: type, init_args: Mapping[str, Any], where: str) -> None:
+    import inspect
+
+    params = inspect.signature(cls.__init__).parameters
+    if any(p.kind is p.VAR_KEYWORD for p in params.values()):
+        return
+    options = [n for n in params if n != "self" and n not in TASK_ARGUMENTS]
+    unknown = sorted(set(init_args) - set(options))
+    if unknown:
+        raise ConfigError(
+            f"{where}: {cls.__name__} does not take {unknown}; its options: "
+            f"{', '.join(options) or 'none'}"
+        )
 
 
 def build_network(
-    backbone: BackboneConfig,
+    backbone: Callable[..., Rollout],
     input_channels: Sequence[str],
     target_channels: Sequence[str],
     heads: Sequence[HeadSpec],
@@ -120,29 +175,26 @@ def build_network(
     context: int = 5,
     output: str = "direct",
     output_bound: str = "gated",
-) -> nn.Module:
-    """Instantiate the predictor.
+) -> Rollout:
+    """Instantiate the predictor: call ``backbone`` with the task's keywords.
 
     Args:
-        backbone: architecture.
+        backbone: a :class:`BackboneFactory` (a backbone class or a partial of one).
         input_channels: channels the model reads, ``C_in`` of its ``(B, T, C_in, H, W)`` input.
         target_channels: channels it predicts, in head order (``C_target``).
         heads: one :class:`HeadSpec` per head; their channel counts sum to ``len(target_channels)``.
         context: observed frames; the chunk length of the non-recurrent backbones.
         output: output mode, ``direct``, ``residual`` or ``warp``
-            (:mod:`~ogm_lightning.models.output_modes`), the same for every backbone; ignored
-            by ``persistence``.
+            (:mod:`~ogm_lightning.models.output_modes`), the same for every backbone.
         output_bound: how an identity head's residual is bounded
             (:data:`~ogm_lightning.models.output_modes.RESIDUAL_BOUNDS`).
 
     Raises:
         ConfigError: an input channel that no head predicts (the rollout feeds predictions back),
-            an option the backbone does not take, an unknown output mode or bound.
+            heads that do not cover the targets, an unknown output mode or bound, a factory that
+            does not return a :class:`Rollout`.
     """
-    cls = model_class(backbone.name)
     targets = list(target_channels)
-    if cls is Persistence:
-        return Persistence(len(input_channels), len(targets))
     missing = [c for c in input_channels if c not in targets]
     if missing:
         raise ConfigError(
@@ -162,15 +214,17 @@ def build_network(
     mode = build_output_mode(
         output, [h.activation for h in specs], names, list(input_channels), bound=output_bound
     )
-    extra: dict[str, object] = {}
-    if "context" in inspect.signature(cls.__init__).parameters:
-        extra["context"] = context
-    return cls(
+    net = backbone(
         in_channels=len(input_channels),
         out_channels=len(targets),
         heads=specs,
         feedback=[targets.index(c) for c in input_channels],
         output=mode,
-        **backbone_kwargs(backbone, cls),
-        **extra,
+        context=context,
     )
+    if not isinstance(net, Rollout):
+        raise ConfigError(
+            f"model.backbone built a {type(net).__name__}, expected a subclass of "
+            f"ogm_lightning.models.Rollout"
+        )
+    return net

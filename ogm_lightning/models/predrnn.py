@@ -12,6 +12,7 @@ from torch import Tensor, nn
 
 from ogm_lightning.errors import ConfigError
 from ogm_lightning.models.cells import SpatioTemporalLSTMCell
+from ogm_lightning.models.factory import register_model
 from ogm_lightning.models.heads import HeadSpec
 from ogm_lightning.models.output_modes import OutputMode
 from ogm_lightning.models.rollout import RecurrentRollout, check_filter_and_patch, check_widths
@@ -19,13 +20,15 @@ from ogm_lightning.models.rollout import RecurrentRollout, check_filter_and_patc
 State = tuple[list[Tensor], list[Tensor], Tensor, list[Tensor]]
 
 
+@register_model("predrnn")
 class PredRNN(RecurrentRollout):
     """Layer ``k`` is a :class:`SpatioTemporalLSTMCell`; the spatio-temporal memory ``m`` runs up
     the stack and from the top layer at ``t`` to the bottom layer at ``t + 1`` (the zigzag). The
     memory is shared by every layer, so all widths must be equal.
 
     Args: as :class:`~ogm_lightning.models.PredRNNpp` (``in_channels``, ``out_channels``,
-    ``num_hidden``, ``filter_size``, ``patch_size``, ``layer_norm``, ``heads``, ``feedback``).
+    ``num_hidden``, ``filter_size``, ``patch_size``, ``layer_norm``, ``heads``, ``feedback``,
+    ``output``, ``context``).
     """
 
     def __init__(
@@ -39,6 +42,7 @@ class PredRNN(RecurrentRollout):
         heads: Sequence[HeadSpec] | None = None,
         feedback: Sequence[int] | None = None,
         output: OutputMode | None = None,
+        context: int = 5,
     ) -> None:
         num_hidden = check_widths(num_hidden)
         check_filter_and_patch(filter_size, patch_size)
@@ -77,6 +81,7 @@ class PredRNN(RecurrentRollout):
         """Receives each layer's memory increments ``(B, C, h, w)`` (unused by PredRNN)."""
 
 
+@register_model("predrnnv2")
 class PredRNNv2(PredRNN):
     """PredRNN with the memory-decoupling loss of PredRNN-V2.
 
@@ -102,6 +107,7 @@ class PredRNNv2(PredRNN):
         feedback: Sequence[int] | None = None,
         output: OutputMode | None = None,
         decouple_beta: float = 0.1,
+        context: int = 5,
     ) -> None:
         if decouple_beta < 0:
             raise ConfigError(f"decouple_beta must be >= 0, got {decouple_beta}")

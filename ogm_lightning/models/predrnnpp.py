@@ -8,6 +8,7 @@ from torch import Tensor, nn
 
 from ogm_lightning.errors import ConfigError
 from ogm_lightning.models.cells import GHU, CausalLSTMCell
+from ogm_lightning.models.factory import register_model
 from ogm_lightning.models.heads import HeadSpec
 from ogm_lightning.models.output_modes import OutputMode
 from ogm_lightning.models.rollout import RecurrentRollout, check_filter_and_patch, check_widths
@@ -15,6 +16,7 @@ from ogm_lightning.models.rollout import RecurrentRollout, check_filter_and_patc
 State = tuple[list[Tensor], list[Tensor], Tensor, Tensor]
 
 
+@register_model("predrnnpp")
 class PredRNNpp(RecurrentRollout):
     """PredRNN++ sequence predictor, faithful to the authors' reference implementation.
 
@@ -41,6 +43,9 @@ class PredRNNpp(RecurrentRollout):
             in place, so parameter names and checkpoints are unchanged): the elementwise gate
             math and its backward fuse into a few kernels. The same maths; the first steps pay
             the compilation (tens of seconds on a CPU).
+        context: observed frames, a keyword every backbone takes from the task
+            (:class:`~ogm_lightning.models.factory.BackboneFactory`); unused, the recurrent rollout
+            reads the context per call.
     """
 
     def __init__(
@@ -55,6 +60,7 @@ class PredRNNpp(RecurrentRollout):
         feedback: Sequence[int] | None = None,
         compile: bool = False,
         output: OutputMode | None = None,
+        context: int = 5,
     ) -> None:
         num_hidden = check_widths(num_hidden)
         check_filter_and_patch(filter_size, patch_size)

@@ -21,6 +21,7 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from ogm_lightning.errors import ConfigError, ShapeError
+from ogm_lightning.models.factory import register_model
 from ogm_lightning.models.heads import HeadSpec
 from ogm_lightning.models.output_modes import OutputMode
 from ogm_lightning.models.patches import fold_patches
@@ -151,6 +152,7 @@ class Translator(nn.Module):
         return self.blocks(z)
 
 
+@register_model("simvp")
 class SimVP(ChunkRollout):
     """SimVP with the gSTA translator: ``K`` frames to the next ``K``.
 
@@ -228,6 +230,7 @@ class SimVP(ChunkRollout):
         return y.unflatten(0, (b, k))
 
 
+@register_model("tau")
 class TAU(SimVP):
     """TAU: SimVP with the temporal attention unit, trained with the differential divergence
     regulariser: ``divergence_alpha ×`` the mean over cells of

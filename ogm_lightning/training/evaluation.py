@@ -179,7 +179,7 @@ class TestEvaluator:
             task.test_horizons,
             context=task.context,
             short_horizon=dm.horizon if two else None,
-            baseline=task.test_baseline and not task.observes_targets,
+            baseline=task.test_baseline,
             clamp=task.clamp_predictions,
             places=task_semantics(task)[1],
         )

@@ -9,7 +9,6 @@ head configuration to :mod:`~ogm_lightning.training.head_config`, NaN/inf handli
 from __future__ import annotations
 
 import math
-from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
@@ -22,7 +21,13 @@ from ogm_lightning.errors import ConfigError
 from ogm_lightning.losses import HeadBalance
 from ogm_lightning.losses.weighting import change_weights, persistence_frames
 from ogm_lightning.metrics.skill import PersistenceSkill
-from ogm_lightning.models import BackboneConfig, ScheduledSampling, build_network
+from ogm_lightning.models import ScheduledSampling, build_network
+from ogm_lightning.models.factory import (
+    BackboneFactory,
+    factory_config,
+    factory_from_config,
+    model_name,
+)
 from ogm_lightning.training import rng_state
 from ogm_lightning.training.divergence import DivergenceGuard
 from ogm_lightning.training.evaluation import (
@@ -58,7 +63,12 @@ class OGMTask(L.LightningModule):
     which only the test metrics read. The model predicts frames ``1 … T − 1``.
 
     Args:
-        backbone: the predictor (see :class:`BackboneConfig`).
+        backbone: the predictor, a :class:`~ogm_lightning.models.BackboneFactory`: a
+            :class:`~ogm_lightning.models.Rollout` subclass or a ``functools.partial`` of one (in
+            a config ``{class_path: SimVP, init_args: {hid_s: 16}}``; a registered short name
+            such as ``"simvp"`` and that mapping also work from Python). The task calls it with
+            the keywords it owns: channels, heads, feedback, output mode and context
+            (docs/backbones.md).
         heads: output heads with their channels, activations and losses.
         input_channels: channels the model reads (linked from the data module).
         context: observed frames (linked). horizon: future frames in training (linked).
@@ -88,7 +98,7 @@ class OGMTask(L.LightningModule):
 
     def __init__(
         self,
-        backbone: BackboneConfig | None = None,
+        backbone: BackboneFactory,
         heads: list[HeadConfig] | None = None,
         input_channels: list[str] | None = None,
         context: int = 5,
@@ -110,14 +120,21 @@ class OGMTask(L.LightningModule):
         output_band: float | None = 1e4,
     ) -> None:
         super().__init__()
-        opts = TaskOptions(
-            context, horizon, loss_frames, lr, lr_decay, weight_decay, test_horizons,
-            test_baseline, ap_thresholds, metrics, clamp_predictions,
-        )  # fmt: skip
-        for key, value in asdict(opts).items():
-            setattr(self, key, value)
+        self.opts = TaskOptions(
+            context=context,
+            horizon=horizon,
+            loss_frames=loss_frames,
+            lr=lr,
+            lr_decay=lr_decay,
+            weight_decay=weight_decay,
+            test_horizons=test_horizons,
+            test_baseline=test_baseline,
+            ap_thresholds=ap_thresholds,
+            metrics=metrics,
+            clamp_predictions=clamp_predictions,
+        )
+        factory = factory_from_config(backbone)
         # Checkpoints written by the CLI hold these as plain mappings: accept both forms.
-        self.backbone_cfg = as_dataclass(BackboneConfig, backbone) or BackboneConfig()
         self.head_cfgs = [as_dataclass(HeadConfig, h) for h in heads] if heads else default_heads()
         check_heads(self.head_cfgs)
         self.input_channels = list(input_channels or ["occupancy"])
@@ -125,9 +142,14 @@ class OGMTask(L.LightningModule):
         self.sampling = as_dataclass(ScheduledSampling, sampling) or ScheduledSampling()
         self.target_channels = head_channels(self.head_cfgs)
         self.save_hyperparameters()
+        if not isinstance(self.hparams.get("backbone"), dict):
+            # a class or partial from Python: saved as {class_path, init_args}, the form the CLI
+            # saves and load_from_checkpoint rebuilds from (None: a callable of another kind,
+            # kept as it is)
+            self.hparams["backbone"] = factory_config(factory) or self.hparams["backbone"]
 
         self.net = build_network(
-            self.backbone_cfg,
+            factory,
             self.input_channels,
             self.target_channels,
             [h.spec() for h in self.head_cfgs],
@@ -136,6 +158,8 @@ class OGMTask(L.LightningModule):
             output_bound=output_bound,
         )
         self.output, self.output_bound = output, output_bound
+        #: the model's row name in the test tables (its registry key or class name)
+        self.model_name = model_name(self.net)
         self.losses = nn.ModuleList(
             h.build_loss(f"model.heads[{i}] ({h.name})") for i, h in enumerate(self.head_cfgs)
         )
@@ -148,18 +172,60 @@ class OGMTask(L.LightningModule):
         self._balance: list[HeadBalance | None] = [None] * len(self.head_cfgs)
         self.val_mse = StepMSE(horizon)
         # val/skill_<metric>: the model against Persistence on the same validation batches
-        self.val_skill = None if self.observes_targets else PersistenceSkill(ap_thresholds)
+        self.val_skill = PersistenceSkill(ap_thresholds)
         self.evaluator: TestEvaluator | None = None
         self.run_dir: Path | None = None
         # After ``test``: {run name: collection result} and the table built from it.
         self.test_results: dict[str, Any] = {}
         self.test_report: Any = None
 
-    # ------------------------------------------------------------------ setup
+    # ------------------------------------------------------------------ options
+    # The checked options of :attr:`opts`, read by the hooks, the evaluation and the callbacks.
     @property
-    def observes_targets(self) -> bool:
-        return bool(getattr(self.net, "observes_targets", False))
+    def context(self) -> int:
+        return self.opts.context
 
+    @property
+    def horizon(self) -> int:
+        return self.opts.horizon
+
+    @property
+    def loss_frames(self) -> str:
+        return self.opts.loss_frames
+
+    @property
+    def lr(self) -> float:
+        return self.opts.lr
+
+    @property
+    def lr_decay(self) -> float:
+        return self.opts.lr_decay
+
+    @property
+    def weight_decay(self) -> float:
+        return self.opts.weight_decay
+
+    @property
+    def test_horizons(self) -> list[int]:
+        return list(self.opts.test_horizons or [])
+
+    @property
+    def test_baseline(self) -> bool:
+        return self.opts.test_baseline
+
+    @property
+    def ap_thresholds(self) -> int | None:
+        return self.opts.ap_thresholds
+
+    @property
+    def metrics(self) -> list[str]:
+        return list(self.opts.metrics or [])
+
+    @property
+    def clamp_predictions(self) -> bool:
+        return self.opts.clamp_predictions
+
+    # ------------------------------------------------------------------ setup
     @property
     def datamodule(self) -> Any:
         return getattr(self.trainer, "datamodule", None) if self._trainer is not None else None
@@ -180,17 +246,11 @@ class OGMTask(L.LightningModule):
         self._balance = head_balances(self.head_cfgs, manifest)
 
     # ------------------------------------------------------------------ rollout and loss
-    def forward(
-        self, inputs: Tensor, *, targets: Tensor | None = None, sampling_mask: Tensor | None = None
-    ):
+    def forward(self, inputs: Tensor, *, sampling_mask: Tensor | None = None):
         """Roll out: ``inputs (B, T, C_in, H, W)`` → ``(preds, logits)`` each ``(B, T − 1, C_target, H, W)``.
 
-        Persistence reads ``targets`` (the observed frames of the predicted channels) instead.
-        """
-        if self.observes_targets:
-            if targets is None:
-                raise ConfigError("the persistence baseline needs the target frames")
-            return self.net(targets, self.context, return_logits=True)
+        ``sampling_mask``: scheduled sampling's ``(T − 2, B)`` choice of ground truth over
+        prediction after the context (training only)."""
         return self.net(inputs, self.context, sampling_mask=sampling_mask, return_logits=True)
 
     def compute_loss(
@@ -227,10 +287,8 @@ class OGMTask(L.LightningModule):
     def training_step(self, batch: tuple[Tensor, Tensor], batch_idx: int) -> Tensor | None:
         inputs, target = batch
         b, t = inputs.shape[:2]
-        mask = None
-        if not self.observes_targets:
-            mask = self.sampling.mask(b, t, self.context, self.global_step, device=inputs.device)
-        preds, logits = self(inputs, targets=target, sampling_mask=mask)
+        mask = self.sampling.mask(b, t, self.context, self.global_step, device=inputs.device)
+        preds, logits = self(inputs, sampling_mask=mask)
         problem = self.guard.outputs(preds, logits)
         ref = persistence_frames(target, self.context)
         loss, parts = (
@@ -274,7 +332,7 @@ class OGMTask(L.LightningModule):
 
     def validation_step(self, batch: tuple[Tensor, Tensor], batch_idx: int) -> None:
         inputs, target = batch
-        preds, logits = self(inputs, targets=target)
+        preds, logits = self(inputs)
         self.guard.validation(preds, logits, self.global_step, batch_idx)
         ref = persistence_frames(target, self.context)
         loss, parts = self.compute_loss(preds, logits, target[:, 1:], ref)
@@ -282,13 +340,12 @@ class OGMTask(L.LightningModule):
         k = self.target_channels.index(OCCUPANCY) if OCCUPANCY in self.target_channels else 0
         fut_p, fut_t = preds[:, self.context - 1 :, k].clamp(0, 1), target[:, self.context :, k]
         self.val_mse.update(fut_p, fut_t)
-        if self.val_skill is not None:
-            self.val_skill.update(fut_p, ref[:, self.context - 1 :, k], fut_t)
+        self.val_skill.update(fut_p, ref[:, self.context - 1 :, k], fut_t)
 
     def on_validation_epoch_end(self) -> None:
         for key, value in self.val_mse.compute_and_reset().items():
             self.log(key, value, prog_bar=key == "val/mse")
-        if self.val_skill is not None and self.val_skill.updated:
+        if self.val_skill.updated:
             for key, v in self.val_skill.compute().items():
                 self.log(f"val/{key}", v.float(), prog_bar=key == "skill_mse")
             self.val_skill.reset()
@@ -307,13 +364,12 @@ class OGMTask(L.LightningModule):
 
     def test_step(self, batch: tuple[Tensor, ...], batch_idx: int, dataloader_idx: int = 0) -> None:
         assert self.evaluator is not None
-        preds, _ = self(batch[0], targets=batch[1])
+        preds, _ = self(batch[0])
         self.evaluator.update(preds, batch[1], batch[2] if len(batch) > 2 else None, dataloader_idx)
 
     def on_test_epoch_end(self) -> None:
         assert self.evaluator is not None
-        name = "persistence" if self.observes_targets else self.backbone_cfg.name
-        self.test_results, self.test_report, headline = self.evaluator.report(name)
+        self.test_results, self.test_report, headline = self.evaluator.report(self.model_name)
         for key, value in headline.items():
             self.log(f"test/{key}", value, sync_dist=False)
         if self._trainer is not None:
@@ -328,7 +384,7 @@ class OGMTask(L.LightningModule):
     def predict_step(self, batch: tuple[Tensor, Tensor], batch_idx: int) -> dict[str, Tensor]:
         """One batch for the prediction writer (:func:`.evaluation.prediction_batch`)."""
         inputs, target = batch
-        preds, _ = self(inputs, targets=target)
+        preds, _ = self(inputs)
         indices = None
         if self._trainer is not None:
             indices = getattr(self.trainer.predict_loop, "current_batch_indices", None)
