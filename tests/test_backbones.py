@@ -3,18 +3,21 @@ shared rollout, auxiliary losses and the attention against a brute-force referen
 
 from __future__ import annotations
 
+import functools
+
 import pytest
 import torch
 
 from ogm_lightning.errors import ConfigError, ShapeError
-from ogm_lightning.models import MODELS, BackboneConfig, HeadSpec, build_network
+from ogm_lightning.models import MODELS, AAConvLSTM, HeadSpec, build_network
 from ogm_lightning.models.attention import TemporalAttention
-from ogm_lightning.models.rollout import ChunkRollout, RecurrentRollout
+from ogm_lightning.models.factory import factory_config, factory_from_config
+from ogm_lightning.models.rollout import ChunkRollout, RecurrentRollout, Rollout
 from ogm_lightning.models.simvp import differential_divergence
 
-RECURRENT = ["predrnnpp", "convlstm", "predrnn", "predrnnv2", "aaconvlstm"]
-CHUNKED = ["simvp", "tau"]
-LEARNED = RECURRENT + CHUNKED
+RECURRENT = sorted(n for n, cls in MODELS.items() if issubclass(cls, RecurrentRollout))
+CHUNKED = sorted(n for n, cls in MODELS.items() if issubclass(cls, ChunkRollout))
+LEARNED = sorted(MODELS)
 
 # Parameters OpenSTL's code uses at its Moving MNIST setting (10 -> 10, 64 x 64, 1 channel,
 # patch 4; recurrent: 4 layers of 128, filter 5; SimVP/TAU: hid_S 64, hid_T 512, N_T 8, N_S 4).
@@ -32,41 +35,74 @@ def _count(model: torch.nn.Module) -> int:
     return sum(p.numel() for p in model.parameters())
 
 
-def _tiny(name: str, **over: object) -> torch.nn.Module:
-    cfg = dict(name=name, num_hidden=[8, 8], filter_size=3, patch_size=2)
-    if name in CHUNKED:
-        cfg = dict(name=name, patch_size=2, hid_s=8, hid_t=16, n_s=2, n_t=2)
-    if name == "aaconvlstm":
+def _small(name: str, **over: object) -> functools.partial:
+    """A small factory of backbone ``name`` for 8x8 grids (by its rollout kind)."""
+    cls = MODELS[name]
+    cfg: dict[str, object] = dict(num_hidden=[8, 8], filter_size=3, patch_size=2)
+    if issubclass(cls, ChunkRollout):
+        cfg = dict(patch_size=2, hid_s=8, hid_t=16, n_s=2, n_t=2)
+    if issubclass(cls, AAConvLSTM):
         cfg.update(attention_horizon=3, attention_heads=2, attention_key=0.5, attention_value=0.5)
-    cfg.update(over)
+    return functools.partial(cls, **{**cfg, **over})
+
+
+def _tiny(name: str, **over: object) -> torch.nn.Module:
     torch.manual_seed(0)
     return build_network(
-        BackboneConfig(**cfg), ["occupancy"], ["occupancy"], [HeadSpec(1)], context=3
+        _small(name, **over), ["occupancy"], ["occupancy"], [HeadSpec(1)], context=3
     ).eval()
 
 
 @pytest.mark.parametrize("name", sorted(OPENSTL_USED_MILLIONS))
 def test_parameter_counts_match_the_benchmark_library(name):
+    cls = MODELS[name]
     if name in CHUNKED:  # OpenSTL's SimVP has no patches; its translator reads 10 frames
-        cfg = BackboneConfig(name=name, patch_size=1, hid_s=64, hid_t=512, n_s=4, n_t=8,
-                             mlp_ratio=8.0)  # fmt: skip
+        cfg = functools.partial(cls, patch_size=1, hid_s=64, hid_t=512, n_s=4, n_t=8,
+                                mlp_ratio=8.0)  # fmt: skip
     else:
-        cfg = BackboneConfig(name=name, num_hidden=[128] * 4, filter_size=5, patch_size=4)
+        cfg = functools.partial(cls, num_hidden=[128] * 4, filter_size=5, patch_size=4)
     model = build_network(cfg, ["occupancy"], ["occupancy"], [HeadSpec(1)], context=10)
     assert _count(model) == pytest.approx(OPENSTL_USED_MILLIONS[name] * 1e6, rel=0.01)
 
 
-def test_registry_holds_every_backbone_and_rejects_unknown_names():
-    assert set(LEARNED) | {"persistence"} == set(MODELS)
+def test_registry_holds_rollouts_of_one_kind_each_and_rejects_unknown_names():
+    assert {"predrnnpp", "convlstm", "predrnn", "predrnnv2", "aaconvlstm", "simvp", "tau"} <= set(
+        MODELS
+    )
+    assert "persistence" not in MODELS  # a baseline of the evaluation, not a backbone
+    for cls in MODELS.values():
+        assert issubclass(cls, Rollout) and issubclass(cls, RecurrentRollout) != issubclass(
+            cls, ChunkRollout
+        )
     with pytest.raises(ConfigError, match="convlstm"):
-        build_network(BackboneConfig(name="nope"), ["occupancy"], ["occupancy"], [HeadSpec(1)])
+        factory_from_config("nope")
+    with pytest.raises(ConfigError, match="does not import"):
+        factory_from_config({"class_path": "no_such_module.Net"})
 
 
-def test_an_option_the_backbone_does_not_take_is_an_error():
-    with pytest.raises(ConfigError, match="hid_s"):
-        _tiny("convlstm", hid_s=32)
-    with pytest.raises(ConfigError, match="num_hidden"):
-        _tiny("simvp", num_hidden=[4])
+@pytest.mark.parametrize("name", LEARNED)
+def test_the_class_signature_is_the_config(name):
+    """Every constructor takes the task's keywords; an option it does not take is an error
+    naming the class; the saved form rebuilds the same factory."""
+    import inspect
+
+    from ogm_lightning.models.factory import TASK_ARGUMENTS
+
+    params = inspect.signature(MODELS[name].__init__).parameters
+    assert set(TASK_ARGUMENTS) <= set(params)
+    wrong = "hid_s" if name not in CHUNKED else "num_hidden"
+    with pytest.raises(ConfigError, match=rf"{MODELS[name].__name__} does not take \['{wrong}'\]"):
+        factory_from_config({"class_path": name, "init_args": {wrong: 4}})
+    with pytest.raises(ConfigError, match="set by the task"):
+        factory_from_config({"class_path": name, "init_args": {"in_channels": 2}})
+    saved = factory_config(_small(name))
+    assert saved is not None and saved["class_path"].endswith(MODELS[name].__name__)
+    rebuilt = factory_from_config(saved)
+    torch.manual_seed(0)
+    a = build_network(rebuilt, ["occupancy"], ["occupancy"], [HeadSpec(1)], context=3)
+    b = _tiny(name)
+    assert [k for k in a.state_dict()] == [k for k in b.state_dict()]
+    assert all(torch.equal(x, y) for x, y in zip(a.state_dict().values(), b.state_dict().values()))
 
 
 @pytest.mark.parametrize("name", LEARNED)
@@ -267,11 +303,8 @@ def test_bad_backbone_options_are_config_errors():
 @pytest.mark.parametrize("name", LEARNED)
 def test_every_backbone_goes_through_the_output_mode(name, mode):
     # the anchored modes start as Persistence: every prediction is the frame fed before it
-    cfg = BackboneConfig(name=name, num_hidden=[8, 8], filter_size=3, patch_size=2)
-    if name in CHUNKED:
-        cfg = BackboneConfig(name=name, patch_size=2, hid_s=8, hid_t=16, n_s=2, n_t=2)
     model = build_network(
-        cfg, ["occupancy"], ["occupancy"], [HeadSpec(1)], context=3, output=mode
+        _small(name), ["occupancy"], ["occupancy"], [HeadSpec(1)], context=3, output=mode
     ).eval()
     x = torch.rand(2, 8, 1, 8, 8)
     with torch.no_grad():
@@ -288,10 +321,10 @@ def test_every_backbone_goes_through_the_output_mode(name, mode):
 def test_task_adds_and_logs_the_auxiliary_loss(name, monkeypatch):
     from ogm_lightning.training.task import OGMTask
 
-    cfg = dict(name=name, num_hidden=[4], patch_size=4)
+    cfg: dict[str, object] = dict(num_hidden=[4], patch_size=4)
     if name == "tau":
-        cfg = dict(name=name, patch_size=4, hid_s=4, hid_t=8, n_s=2, n_t=2)
-    task = OGMTask(backbone=BackboneConfig(**cfg), context=3, horizon=5)
+        cfg = dict(patch_size=4, hid_s=4, hid_t=8, n_s=2, n_t=2)
+    task = OGMTask(backbone=functools.partial(MODELS[name], **cfg), context=3, horizon=5)
     logged: dict[str, torch.Tensor] = {}
     monkeypatch.setattr(task, "log", lambda key, value, **_: logged.__setitem__(key, value))
     x = torch.rand(2, 8, 1, 16, 16)
@@ -300,7 +333,7 @@ def test_task_adds_and_logs_the_auxiliary_loss(name, monkeypatch):
     key = {"predrnnv2": "train/aux_decouple", "tau": "train/aux_divergence"}[name]
     assert key in logged and float(logged[key]) > 0
     torch.manual_seed(0)
-    preds, logits = task(x, targets=x, sampling_mask=task.sampling.mask(2, 8, 3, 0))
+    preds, logits = task(x, sampling_mask=task.sampling.mask(2, 8, 3, 0))
     heads_only, _ = task.compute_loss(preds, logits, x[:, 1:])
     task.net.auxiliary_losses(preds, x[:, 1:])  # clear what this forward stored
     torch.testing.assert_close(loss, heads_only + logged[key], rtol=1e-5, atol=1e-7)
