@@ -55,7 +55,7 @@ _EXPORTS: dict[str, str] = {
     "load_manifest": "ogm_lightning.data",
     # task
     "OGMTask": "ogm_lightning.training.task",
-    "BackboneConfig": "ogm_lightning.models",
+    "BackboneFactory": "ogm_lightning.models",
     "HeadConfig": "ogm_lightning.training.head_config",
     # errors
     "OGMError": "ogm_lightning.errors",

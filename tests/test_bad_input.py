@@ -186,7 +186,7 @@ CASES = {
     "cfg-unknown-channel": _fit(
         "--model.heads", "[{name: x, channels: [bogus], loss: l1}]", message="bogus"
     ),
-    "cfg-unknown-backbone": _fit("--model.backbone.name=bogus", message="bogus"),
+    "cfg-unknown-backbone": _fit("--model.backbone.class_path=bogus", message="bogus"),
     "cfg-unknown-option": _fit("--model.bogus=1", message="model.bogus"),
     "cfg-missing-config-file": _fit("--config=nope/none.yaml", message="none.yaml"),
     "cfg-wrong-type-lr": _fit("--model.lr=fast", message="model.lr"),

@@ -3,6 +3,8 @@ W&B offline (files in the run directory and in the offline W&B run, config pushe
 
 from __future__ import annotations
 
+import functools
+
 import csv
 import warnings
 from pathlib import Path
@@ -202,9 +204,9 @@ class CountingModule(torch.nn.Module):
         self.device = torch.device("cpu")
         self.calls = 0
 
-    def forward(self, x, targets=None):
+    def forward(self, x):
         self.calls += 1
-        return (targets[:, 1:] * self.w, None)
+        return (x[:, 1:] * self.w, None)
 
 
 def test_rollouts_are_shared_while_the_weights_stay(toy_dataset: Path) -> None:
@@ -243,7 +245,7 @@ def test_fit_and_test_with_every_callback_wandb_offline(
     from lightning.pytorch.loggers import WandbLogger
 
     from ogm_lightning.data.datamodule import OGMDataModule
-    from ogm_lightning.models import BackboneConfig
+    from ogm_lightning.models import PredRNNpp
     from ogm_lightning.training.head_config import HeadConfig
     from ogm_lightning.training.task import OGMTask
 
@@ -252,7 +254,7 @@ def test_fit_and_test_with_every_callback_wandb_offline(
         HeadConfig(name="semantic", channels=list(SEMANTIC_CLASSES), activation="softmax"),
     ]
     task = OGMTask(
-        backbone=BackboneConfig(num_hidden=[4], filter_size=3, patch_size=8), heads=heads
+        backbone=functools.partial(PredRNNpp, num_hidden=[4], filter_size=3, patch_size=8), heads=heads
     )
     run = tmp_path / "run"
     task.run_dir = run

@@ -40,7 +40,7 @@ def cli_ckpt(tiny_dataset, tmp_path_factory) -> Path:
 def test_a_cli_checkpoint_passes_with_a_weights_only_load(cli_ckpt):
     info = check_checkpoint(cli_ckpt)
     assert info["path"] == str(cli_ckpt) and info["global_step"] == 1
-    assert info["hyper_parameters"]["backbone"]["num_hidden"] == [4]
+    assert info["hyper_parameters"]["backbone"]["init_args"]["num_hidden"] == [4]
     assert info["num_tensors"] == len(OGMTask(**_plain(info["hyper_parameters"])).state_dict())
     # the same file through the --ckpt_path helper; Lightning's own names are left to Lightning
     assert check_ckpt_path(str(cli_ckpt))["global_step"] == 1
@@ -119,7 +119,7 @@ def test_checkpoint_of_another_model(tmp_path, cli_ckpt):
     _fails(mixed, "state_dict lacks", "unexpected ones")
     # right keys, wrong shapes: a checkpoint of another width than its hyper-parameters say
     ckpt = torch.load(cli_ckpt, map_location="cpu", weights_only=True)
-    ckpt["hyper_parameters"]["backbone"]["num_hidden"] = [8]
+    ckpt["hyper_parameters"]["backbone"]["init_args"]["num_hidden"] = [8]
     wide = tmp_path / "wide.ckpt"
     torch.save(ckpt, wide)
     _fails(wide, "has shape", "needs")

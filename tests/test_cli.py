@@ -70,7 +70,7 @@ def test_fit_then_test_then_predict(tiny_dataset: Path, tmp_path: Path) -> None:
     from ogm_lightning import OGMTask
 
     task = OGMTask.load_from_checkpoint(rd / "checkpoints" / "last.ckpt", map_location="cpu")
-    assert task.backbone_cfg.num_hidden == [4] and task.head_cfgs[0].channels == ["occupancy"]
+    assert task.net.num_hidden == [4] and task.head_cfgs[0].channels == ["occupancy"]
     test_dir = tmp_path / "test"
     p = run_cli(
         "test",
@@ -113,9 +113,8 @@ def test_print_config_and_links(tmp_path: Path) -> None:
     ("args", "message"),
     [
         (
-            ["--model.backbone.name=bogus"],
-            "unknown model 'bogus'; valid names: aaconvlstm, convlstm, persistence, predrnn, predrnnpp, "
-            "predrnnv2, simvp, tau",
+            ["--model.backbone=bogus"],
+            "Import path bogus does not correspond to a subclass of Rollout",
         ),
         (["--data.root=/does/not/exist"], "does not exist"),
         (["--data.input_channels=[bogus]"], "unknown channel 'bogus'"),

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import functools
+
 import lightning as L
 import pytest
 import torch
@@ -10,7 +12,7 @@ from test_nonfinite import small_arrays  # noqa: F401 (fixture)
 
 from ogm_lightning.data import OGMDataModule
 from ogm_lightning.errors import ConfigError
-from ogm_lightning.models import BackboneConfig
+from ogm_lightning.models import PredRNNpp
 from ogm_lightning.training.divergence import DivergenceError, DivergenceGuard
 from ogm_lightning.training.task import OGMTask
 
@@ -43,8 +45,8 @@ def test_checks_can_be_turned_off_and_bad_values_are_config_errors():
 class _HugeAtStep(OGMTask):
     """Finite but huge raw outputs from training step :data:`BAD_STEP` on."""
 
-    def forward(self, inputs, *, targets=None, sampling_mask=None):
-        preds, logits = super().forward(inputs, targets=targets, sampling_mask=sampling_mask)
+    def forward(self, inputs, *, sampling_mask=None):
+        preds, logits = super().forward(inputs, sampling_mask=sampling_mask)
         if self.training and self.global_step >= BAD_STEP:
             preds, logits = preds * 1e20, logits * 1e20
         return preds, logits
@@ -54,7 +56,7 @@ def test_finite_divergence_stops_with_one_message_before_the_optimiser_step(
     tmp_path,
     small_arrays,  # noqa: F811
 ):
-    task = _HugeAtStep(backbone=BackboneConfig(num_hidden=[4], filter_size=3, patch_size=8))
+    task = _HugeAtStep(backbone=functools.partial(PredRNNpp, num_hidden=[4], filter_size=3, patch_size=8))
     dm = OGMDataModule(root=str(small_arrays), context=5, horizon=5, batch_size=2)
     ckpt = ModelCheckpoint(
         dirpath=tmp_path / "ckpt", save_top_k=0, save_last=True, every_n_train_steps=1

@@ -3,6 +3,8 @@ reliability diagram include them, `report` joins them; semantic GT arrives via e
 
 from __future__ import annotations
 
+import functools
+
 import csv
 import io
 from pathlib import Path
@@ -16,7 +18,7 @@ from ogm_lightning import OGMTask
 from ogm_lightning.data import OGMDataModule
 from ogm_lightning.metrics import metric_names
 from ogm_lightning.metrics.objects import ObjectRecall
-from ogm_lightning.models import BackboneConfig
+from ogm_lightning.models import PredRNNpp
 from ogm_lightning.training.head_config import HeadConfig
 
 EXTRA = metric_names("extra")
@@ -84,7 +86,7 @@ def test_extra_metrics_get_the_semantic_ground_truth_via_eval_channels(
     # training batches keep their (input, target) form
     assert len(next(iter(dm.train_dataloader()))) == 2
     task = OGMTask(
-        backbone=BackboneConfig(name="persistence"),
+        backbone=functools.partial(PredRNNpp, num_hidden=[2], patch_size=8),
         heads=[HeadConfig()],  # occupancy only: the semantics reach the metrics, not the heads
         test_horizons=[5, 15],
         metrics=["mse", "object_recall"],
@@ -121,7 +123,9 @@ def test_extra_metrics_get_the_semantic_ground_truth_via_eval_channels(
     # without eval channels (data.eval_channels: []) the objects are the occupied components
     dm_none = OGMDataModule(root=str(tiny_evidential), batch_size=4, eval_channels=[])
     task_none = OGMTask(
-        backbone=BackboneConfig(name="persistence"), test_horizons=[5], metrics=["object_recall"]
+        backbone=functools.partial(PredRNNpp, num_hidden=[2], patch_size=8),
+        test_horizons=[5],
+        metrics=["object_recall"],
     )
     trainer.test(task_none, datamodule=dm_none, verbose=False)
     occ = task_none.test_results["persistence"]["groups"][(5, "occupancy", "object_recall")]
@@ -132,4 +136,4 @@ def test_bad_model_metrics_name_is_a_config_error() -> None:
     from ogm_lightning.errors import ConfigError
 
     with pytest.raises(ConfigError, match="model.metrics"):
-        OGMTask(metrics=["mse", "nope"])
+        OGMTask(backbone=PredRNNpp, metrics=["mse", "nope"])

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import functools
+
 from pathlib import Path
 
 import pytest
@@ -264,13 +266,10 @@ def test_benchmark_plain_port_computes_the_same_model():
 
 
 def test_backbone_compile_parses_through_the_cli_and_reaches_the_model():
-    from ogm_lightning.models import BackboneConfig, build_network
-
     cfg = printed_config(["fit", "--run_dir=r", "--model.backbone.compile", "true"])
-    assert cfg["model"]["backbone"]["compile"] is True
-    assert BackboneConfig().compile is False
+    assert cfg["model"]["backbone"]["init_args"]["compile"] is True
     net = build_network(
-        BackboneConfig(num_hidden=[4], patch_size=2, compile=True),
+        functools.partial(PredRNNpp, num_hidden=[4], patch_size=2, compile=True),
         ["occupancy"],
         ["occupancy"],
         [HeadSpec(1)],

@@ -7,6 +7,8 @@ the CPU's arithmetic reaches first).
 
 from __future__ import annotations
 
+import functools
+
 from pathlib import Path
 
 import lightning as L
@@ -17,7 +19,7 @@ from lightning.pytorch.callbacks import ModelCheckpoint
 
 from ogm_lightning.data import OGMDataModule
 from ogm_lightning.errors import ConfigError
-from ogm_lightning.models import BackboneConfig
+from ogm_lightning.models import PredRNNpp
 from ogm_lightning.training.nonfinite import NonFiniteLossError
 from ogm_lightning.training.task import OGMTask
 
@@ -33,8 +35,8 @@ def small_arrays(random_arrays_dataset) -> Path:
 class _NaNAtStep(OGMTask):
     """Predicts NaN in one cell at training step :data:`NAN_STEP` (teacher-forced forward)."""
 
-    def forward(self, inputs, *, targets=None, sampling_mask=None):
-        preds, logits = super().forward(inputs, targets=targets, sampling_mask=sampling_mask)
+    def forward(self, inputs, *, sampling_mask=None):
+        preds, logits = super().forward(inputs, sampling_mask=sampling_mask)
         if self.training and self.global_step == NAN_STEP:
             preds, logits = preds.clone(), logits.clone()
             preds[0, 3, 0, 4, 4] = float("nan")
@@ -44,7 +46,7 @@ class _NaNAtStep(OGMTask):
 
 def _fit(tmp_path: Path, root: Path, **task_kw):
     task = _NaNAtStep(
-        backbone=BackboneConfig(num_hidden=[4], filter_size=3, patch_size=8), **task_kw
+        backbone=functools.partial(PredRNNpp, num_hidden=[4], filter_size=3, patch_size=8), **task_kw
     )
     dm = OGMDataModule(root=str(root), context=5, horizon=5, batch_size=2)
     ckpt = ModelCheckpoint(

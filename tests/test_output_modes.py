@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import functools
+
 import pytest
 import torch
 import torch.nn.functional as F
 
 from ogm_lightning.errors import ConfigError
-from ogm_lightning.models import BackboneConfig, HeadSpec, Persistence, build_network
+from ogm_lightning.models import HeadSpec, Persistence, PredRNNpp, build_network
 from ogm_lightning.models.output_modes import (
     RESIDUAL_BOUNDS,
     bounded_residual,
@@ -15,7 +17,7 @@ from ogm_lightning.models.output_modes import (
     warp_frames,
 )
 
-SMALL = BackboneConfig(num_hidden=[8, 8], filter_size=3, patch_size=4)
+SMALL = functools.partial(PredRNNpp, num_hidden=[8, 8], filter_size=3, patch_size=4)
 
 
 def _frames(b: int = 2, t: int = 10, size: int = 32, seed: int = 0) -> torch.Tensor:
@@ -78,7 +80,7 @@ def test_unknown_stays_unknown_unless_evidence_moves_in():
 def test_a_short_training_run_learns_a_constant_translation():
     torch.manual_seed(0)
     net = build_network(
-        BackboneConfig(num_hidden=[8], filter_size=3, patch_size=2),
+        functools.partial(PredRNNpp, num_hidden=[8], filter_size=3, patch_size=2),
         ["occupancy"], ["occupancy"], [HeadSpec(1)], output="warp",
     )  # fmt: skip
     # blobs that move one cell per frame towards +x; frames 0..3 observed, 4 predicted

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import functools
+
 import json
 import tracemalloc
 
@@ -25,7 +27,7 @@ from ogm_lightning.data.predictions import (
     validate_predictions,
 )
 from ogm_lightning.errors import ConfigError, DataError
-from ogm_lightning.models import BackboneConfig
+from ogm_lightning.models import PredRNNpp
 from ogm_lightning.training.task import OGMTask
 
 GRID = (8, 8)
@@ -305,7 +307,7 @@ class _IndexedTask(OGMTask):
 
 def _tiny_task(cls=OGMTask):
     return cls(
-        backbone=BackboneConfig(num_hidden=[4], filter_size=3, patch_size=8),
+        backbone=functools.partial(PredRNNpp, num_hidden=[4], filter_size=3, patch_size=8),
         context=2,
         horizon=3,
         test_horizons=[3],

@@ -18,7 +18,7 @@ MODULES = (
 )  # fmt: skip
 LOSS_MODULES = ("SSIMLoss", "SinkhornLoss", "SinkhornL1Loss", "WeightedSumLoss")
 METRICS = ("MSE", "ImageSimilarity", "AveragePrecision", "Accuracy")
-DATACLASSES = ("BackboneConfig", "HeadConfig", "HeadSpec", "SyntheticConfig")
+DATACLASSES = ("HeadConfig", "HeadSpec", "SyntheticConfig")
 ERRORS = ("ConfigError", "DataError", "ShapeError")
 FUNCTIONS = {
     "build_loss": ("spec",),
@@ -32,7 +32,7 @@ FUNCTIONS = {
     "build_output_mode": ("mode", "activations", "head_channels", "input_channels"),
     "warp_frames": ("frames", "flow"),
 }
-OTHERS = ("LOSSES", "MODELS", "ScheduledSampling", "OGMTask", "OGMDataModule", "OGMError")
+OTHERS = ("BackboneFactory", "LOSSES", "MODELS", "ScheduledSampling", "OGMTask", "OGMDataModule", "OGMError")
 
 
 def test_public_names_are_the_documented_kinds() -> None:

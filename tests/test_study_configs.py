@@ -33,7 +33,7 @@ def test_gpu_presets_resolve_to_the_study_settings(preset: str) -> None:
     want = {**table["preset"], **(table["reference_preset"] if preset != "study_gpu" else {})}
     overlay = ["experiment/study_gpu_reference"] if preset != "study_gpu" else []
     cfg = resolved_config("experiment/study_gpu", *overlay)
-    backbone = cfg["model"]["backbone"]
+    backbone = cfg["model"]["backbone"]["init_args"]
     assert backbone["num_hidden"] == want["num_hidden"]
     assert backbone["layer_norm"] is want["layer_norm"]
     assert backbone["filter_size"] == want["filter_size"]
@@ -73,7 +73,7 @@ def test_study_row_resolves_to_the_studys_setting(row: str) -> None:
     total = cfg["trainer"]["max_epochs"] * batches
     sampling = ScheduledSampling(**cfg["model"]["sampling"])
     assert sampling.decay_steps <= 0.8 * total and sampling.future_prob(total - 1) == 0.0
-    assert cfg["model"]["backbone"]["num_hidden"] == study_settings()["preset"]["num_hidden"]
+    assert cfg["model"]["backbone"]["init_args"]["num_hidden"] == study_settings()["preset"]["num_hidden"]
     logger = cfg["trainer"]["logger"]
     assert logger["class_path"] == "lightning.pytorch.loggers.WandbLogger"
     name = want["name"] + want["suffix"]
@@ -174,7 +174,7 @@ def test_clamp_predictions_decides_what_the_test_metrics_score(clamp: bool) -> N
     from ogm_lightning.training.task import OGMTask
 
     task = OGMTask(
-        backbone={"num_hidden": [4], "patch_size": 8},
+        backbone={"class_path": "predrnnpp", "init_args": {"num_hidden": [4], "patch_size": 8}},
         test_horizons=[5],
         test_baseline=False,
         clamp_predictions=clamp,
@@ -231,7 +231,7 @@ def test_short_test_split_scores_t5_on_the_10_frame_split(
     from ogm_lightning.training.task import OGMTask
 
     dm = OGMDataModule(root=str(tiny_dataset), batch_size=3, short_test_split=short)
-    task = OGMTask(backbone={"num_hidden": [2], "patch_size": 8})
+    task = OGMTask(backbone={"class_path": "predrnnpp", "init_args": {"num_hidden": [2], "patch_size": 8}})
     trainer = L.Trainer(
         accelerator="cpu",
         logger=False,

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import functools
+
 from types import SimpleNamespace
 
 import pytest
@@ -11,11 +13,11 @@ from helpers import assert_float_close
 
 from ogm_lightning.errors import ConfigError, DataError
 from ogm_lightning.losses import class_balanced_weights
-from ogm_lightning.models import BackboneConfig
+from ogm_lightning.models import PredRNNpp
 from ogm_lightning.training.head_config import HeadConfig, head_balances
 from ogm_lightning.training.task import OGMTask
 
-TINY = BackboneConfig(num_hidden=[4], filter_size=3, patch_size=4)
+TINY = functools.partial(PredRNNpp, num_hidden=[4], filter_size=3, patch_size=4)
 
 
 def _task(heads: list[HeadConfig], **kw) -> OGMTask:
@@ -112,17 +114,12 @@ def test_head_config_errors() -> None:
         _task([HeadConfig(loss="nope")])
 
 
-def test_persistence_through_the_task_test_loop() -> None:
-    task = OGMTask(
-        backbone=BackboneConfig(name="persistence"), heads=[HeadConfig()], test_horizons=[2]
-    )
-    assert task.configure_optimizers() is None
+def test_persistence_row_through_the_task_test_loop() -> None:
+    task = OGMTask(backbone=TINY, heads=[HeadConfig()], test_horizons=[2])
     target = torch.rand(3, 8, 1, 16, 16)
-    preds, _ = task(target[:, :, :1], targets=target)
-    torch.testing.assert_close(preds[:, 4:], target[:, 4:5].expand(-1, 3, -1, -1, -1))
     task.on_test_start()
     task.test_step((target, target), 0)
-    result = task.evaluator.model["long"].compute()
+    result = task.evaluator.baseline["long"].compute()
     mse = result["horizons"][(2, "occupancy", "mse")]["value"]
     diff = target[:, 4:5] - target[:, 5:7]
     # the metric sums in float64, the reference mean in float32
@@ -160,16 +157,6 @@ def test_head_loss_from_a_shipped_config_name_in_another_directory(tmp_path, mon
         HeadConfig(loss="loss/nope.yaml").build_loss()
 
 
-def test_python_backbone_defaults_match_the_cli_default_config() -> None:
-    import yaml
-
-    from ogm_lightning.resources import resolve_config
-
-    cli = yaml.safe_load(resolve_config("default.yaml").read_text())["model"]["backbone"]
-    default = BackboneConfig()
-    assert {k: getattr(default, k) for k in cli} == cli
-
-
 def test_lr_decays_by_lr_decay_every_epoch(tiny_dataset, tmp_path) -> None:
     import lightning as L
 
@@ -183,7 +170,7 @@ def test_lr_decays_by_lr_decay_every_epoch(tiny_dataset, tmp_path) -> None:
 
     dm = OGMDataModule(root=tiny_dataset, batch_size=2, num_workers=0)
     task = OGMTask(
-        backbone=BackboneConfig(num_hidden=[2], filter_size=3, patch_size=8),
+        backbone=functools.partial(PredRNNpp, num_hidden=[2], filter_size=3, patch_size=8),
         lr=0.01,
         lr_decay=0.977,
     )
@@ -207,12 +194,7 @@ def test_exact_ap_through_the_task_test_loop() -> None:
     from torchmetrics.functional.classification import binary_average_precision
 
     # ap_thresholds: None (exact AP) is accepted end to end, not only at construction
-    task = OGMTask(
-        backbone=BackboneConfig(name="persistence"),
-        test_horizons=[2],
-        test_baseline=False,
-        ap_thresholds=None,
-    )
+    task = OGMTask(backbone=TINY, test_horizons=[2], ap_thresholds=None)
     target = torch.rand(3, 8, 1, 16, 16)
     task.on_test_start()
     task.test_step((target, target), 0)

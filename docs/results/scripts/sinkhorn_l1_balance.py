@@ -19,6 +19,7 @@ predicts the static scene. Prints a table and writes the numbers to JSON.
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import platform
 import statistics
@@ -28,6 +29,7 @@ from pathlib import Path
 import torch
 
 from ogm_lightning.data import OGMDataModule
+from ogm_lightning.models import PredRNNpp
 from ogm_lightning.data.generate import SyntheticConfig, generate_dataset
 from ogm_lightning.losses import build_loss
 from ogm_lightning.training.task import OGMTask
@@ -56,7 +58,8 @@ def measure(batches: int, warmup: int, seed: int) -> dict:
         generate_dataset(cfg, Path(tmp) / "ev", workers=0, progress=False)
         dm = OGMDataModule(root=str(Path(tmp) / "ev"), batch_size=8)
         dm.setup("fit")
-        task = OGMTask()  # the default model and head of configs/default.yaml
+        # the default model (configs/backbone/predrnnpp_cpu.yaml) and head of configs/default.yaml
+        task = OGMTask(backbone=functools.partial(PredRNNpp, num_hidden=[16, 16], filter_size=3))
         params = [p for p in task.parameters() if p.requires_grad]
         losses = {k: build_loss(v) for k, v in TERMS.items()}
         loader = iter(dm.train_dataloader())
