@@ -3,9 +3,8 @@ W&B offline (files in the run directory and in the offline W&B run, config pushe
 
 from __future__ import annotations
 
-import functools
-
 import csv
+import functools
 import warnings
 from pathlib import Path
 from types import SimpleNamespace
@@ -254,7 +253,8 @@ def test_fit_and_test_with_every_callback_wandb_offline(
         HeadConfig(name="semantic", channels=list(SEMANTIC_CLASSES), activation="softmax"),
     ]
     task = OGMTask(
-        backbone=functools.partial(PredRNNpp, num_hidden=[4], filter_size=3, patch_size=8), heads=heads
+        backbone=functools.partial(PredRNNpp, num_hidden=[4], filter_size=3, patch_size=8),
+        heads=heads,
     )
     run = tmp_path / "run"
     task.run_dir = run

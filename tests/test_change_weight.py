@@ -9,8 +9,8 @@ import torch
 
 from ogm_lightning.errors import ConfigError
 from ogm_lightning.losses.weighting import change_weights, persistence_frames
-from ogm_lightning.training.head_config import HeadConfig, check_heads
 from ogm_lightning.models import PredRNNpp
+from ogm_lightning.training.head_config import HeadConfig, check_heads
 from ogm_lightning.training.task import OGMTask
 
 
@@ -29,7 +29,9 @@ def test_task_loss_with_change_weight_is_the_hand_weighted_l1():
     target = (torch.randint(0, 3, (2, 6, 1, 8, 8), generator=g) / 2).float()
     preds = torch.rand(2, 5, 1, 8, 8, generator=g)
     ref = persistence_frames(target, 3)
-    plain = OGMTask(backbone=functools.partial(PredRNNpp, num_hidden=[2], patch_size=4), context=3, horizon=3)
+    plain = OGMTask(
+        backbone=functools.partial(PredRNNpp, num_hidden=[2], patch_size=4), context=3, horizon=3
+    )
     weighted = OGMTask(
         backbone=functools.partial(PredRNNpp, num_hidden=[2], patch_size=4), context=3, horizon=3,
         heads=[HeadConfig(change_weight=2.0)],

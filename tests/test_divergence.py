@@ -56,7 +56,9 @@ def test_finite_divergence_stops_with_one_message_before_the_optimiser_step(
     tmp_path,
     small_arrays,  # noqa: F811
 ):
-    task = _HugeAtStep(backbone=functools.partial(PredRNNpp, num_hidden=[4], filter_size=3, patch_size=8))
+    task = _HugeAtStep(
+        backbone=functools.partial(PredRNNpp, num_hidden=[4], filter_size=3, patch_size=8)
+    )
     dm = OGMDataModule(root=str(small_arrays), context=5, horizon=5, batch_size=2)
     ckpt = ModelCheckpoint(
         dirpath=tmp_path / "ckpt", save_top_k=0, save_last=True, every_n_train_steps=1

@@ -3,9 +3,8 @@ reliability diagram include them, `report` joins them; semantic GT arrives via e
 
 from __future__ import annotations
 
-import functools
-
 import csv
+import functools
 import io
 from pathlib import Path
 

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import functools
-
 from pathlib import Path
 
 import pytest
@@ -266,6 +265,8 @@ def test_benchmark_plain_port_computes_the_same_model():
 
 
 def test_backbone_compile_parses_through_the_cli_and_reaches_the_model():
+    from ogm_lightning.models import build_network
+
     cfg = printed_config(["fit", "--run_dir=r", "--model.backbone.compile", "true"])
     assert cfg["model"]["backbone"]["init_args"]["compile"] is True
     net = build_network(

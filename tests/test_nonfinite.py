@@ -8,7 +8,6 @@ the CPU's arithmetic reaches first).
 from __future__ import annotations
 
 import functools
-
 from pathlib import Path
 
 import lightning as L
@@ -46,7 +45,8 @@ class _NaNAtStep(OGMTask):
 
 def _fit(tmp_path: Path, root: Path, **task_kw):
     task = _NaNAtStep(
-        backbone=functools.partial(PredRNNpp, num_hidden=[4], filter_size=3, patch_size=8), **task_kw
+        backbone=functools.partial(PredRNNpp, num_hidden=[4], filter_size=3, patch_size=8),
+        **task_kw,
     )
     dm = OGMDataModule(root=str(root), context=5, horizon=5, batch_size=2)
     ckpt = ModelCheckpoint(

@@ -32,7 +32,15 @@ FUNCTIONS = {
     "build_output_mode": ("mode", "activations", "head_channels", "input_channels"),
     "warp_frames": ("frames", "flow"),
 }
-OTHERS = ("BackboneFactory", "LOSSES", "MODELS", "ScheduledSampling", "OGMTask", "OGMDataModule", "OGMError")
+OTHERS = (
+    "BackboneFactory",
+    "LOSSES",
+    "MODELS",
+    "ScheduledSampling",
+    "OGMTask",
+    "OGMDataModule",
+    "OGMError",
+)
 
 
 def test_public_names_are_the_documented_kinds() -> None:

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import functools
-
 import math
 from pathlib import Path
 
@@ -12,9 +11,9 @@ import torch
 from test_report import result_for
 
 from ogm_lightning.metrics.skill import PersistenceSkill, skill_score
+from ogm_lightning.models import PredRNNpp
 from ogm_lightning.report import build_tables, join_reports, read_table, write_table
 from ogm_lightning.report.skill import SKILL_RUN, add_skill_rows
-from ogm_lightning.models import PredRNNpp
 from ogm_lightning.training.task import OGMTask
 
 
@@ -50,7 +49,9 @@ def test_validation_logs_skill(tiny_dataset, tmp_path):
     from ogm_lightning.data import OGMDataModule
 
     dm = OGMDataModule(root=tiny_dataset, batch_size=2, num_workers=0)
-    task = OGMTask(backbone=functools.partial(PredRNNpp, num_hidden=[2], filter_size=3, patch_size=8))
+    task = OGMTask(
+        backbone=functools.partial(PredRNNpp, num_hidden=[2], filter_size=3, patch_size=8)
+    )
     trainer = L.Trainer(
         max_epochs=1, limit_train_batches=1, limit_val_batches=1, accelerator="cpu",
         logger=False, enable_checkpointing=False, enable_progress_bar=False,

@@ -73,7 +73,10 @@ def test_study_row_resolves_to_the_studys_setting(row: str) -> None:
     total = cfg["trainer"]["max_epochs"] * batches
     sampling = ScheduledSampling(**cfg["model"]["sampling"])
     assert sampling.decay_steps <= 0.8 * total and sampling.future_prob(total - 1) == 0.0
-    assert cfg["model"]["backbone"]["init_args"]["num_hidden"] == study_settings()["preset"]["num_hidden"]
+    assert (
+        cfg["model"]["backbone"]["init_args"]["num_hidden"]
+        == study_settings()["preset"]["num_hidden"]
+    )
     logger = cfg["trainer"]["logger"]
     assert logger["class_path"] == "lightning.pytorch.loggers.WandbLogger"
     name = want["name"] + want["suffix"]
@@ -231,7 +234,9 @@ def test_short_test_split_scores_t5_on_the_10_frame_split(
     from ogm_lightning.training.task import OGMTask
 
     dm = OGMDataModule(root=str(tiny_dataset), batch_size=3, short_test_split=short)
-    task = OGMTask(backbone={"class_path": "predrnnpp", "init_args": {"num_hidden": [2], "patch_size": 8}})
+    task = OGMTask(
+        backbone={"class_path": "predrnnpp", "init_args": {"num_hidden": [2], "patch_size": 8}}
+    )
     trainer = L.Trainer(
         accelerator="cpu",
         logger=False,

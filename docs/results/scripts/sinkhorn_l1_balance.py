@@ -29,9 +29,9 @@ from pathlib import Path
 import torch
 
 from ogm_lightning.data import OGMDataModule
-from ogm_lightning.models import PredRNNpp
 from ogm_lightning.data.generate import SyntheticConfig, generate_dataset
 from ogm_lightning.losses import build_loss
+from ogm_lightning.models import PredRNNpp
 from ogm_lightning.training.task import OGMTask
 
 TERMS = {
