@@ -114,7 +114,7 @@ def test_print_config_and_links(tmp_path: Path) -> None:
     [
         (
             ["--model.backbone=bogus"],
-            "Import path bogus does not correspond to a subclass of Rollout",
+            "Expected a dot import path string: bogus",
         ),
         (["--data.root=/does/not/exist"], "does not exist"),
         (["--data.input_channels=[bogus]"], "unknown channel 'bogus'"),
