@@ -143,6 +143,23 @@ def test_bce_reads_logits_only_under_a_sigmoid() -> None:
         HeadConfig(activation="sigmoid", loss={"bce": {"logits": True}, "l1": 1.0}).build_loss()
 
 
+def test_the_loss_class_declares_that_it_reads_logits(monkeypatch) -> None:
+    import inspect
+
+    from ogm_lightning.losses import LOSSES
+    from ogm_lightning.losses.pixel import L1Loss
+
+    for name, cls in LOSSES.items():  # the attribute names the classes with a logits option
+        takes = "logits" in inspect.signature(cls.__init__).parameters
+        assert cls.reads_logits is takes, name
+    # the rule follows the attribute, not the name: a loss class without it is left alone
+    monkeypatch.setattr(LOSSES["bce"], "reads_logits", False)
+    assert HeadConfig(activation="sigmoid", loss="bce").build_loss().logits is False
+    monkeypatch.setattr(L1Loss, "reads_logits", True)  # L1 has no logits option: build rejects it
+    with pytest.raises(ConfigError, match="logits"):
+        HeadConfig(activation="sigmoid", loss="l1").build_loss()
+
+
 def test_head_loss_from_a_shipped_config_name_in_another_directory(tmp_path, monkeypatch) -> None:
     # "loss/ssim.yaml" does not exist under tmp_path: it resolves to the shipped configs/loss/ssim.yaml
     monkeypatch.chdir(tmp_path)

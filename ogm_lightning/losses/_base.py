@@ -20,6 +20,9 @@ class GridLoss(nn.Module):
     name: ClassVar[str] = ""
     #: True where the loss compares whole frames (weights are per frame / channel, not per cell)
     frame_level: ClassVar[bool] = False
+    #: True where the loss can read a sigmoid head's logits (its ``logits`` option); a head with
+    #: ``activation: sigmoid`` builds such a loss, given alone, with ``logits: true``
+    reads_logits: ClassVar[bool] = False
     #: True where the loss reads the head's logits instead of its probabilities (set when built)
     takes_logits: bool = False
 

@@ -221,6 +221,7 @@ class BCELoss(GridLoss):
     """Module form of :func:`bce_loss` (options ``logits``, ``eps``)."""
 
     name = "bce"
+    reads_logits = True
 
     def __init__(self, *, logits: bool = False, eps: float = 1e-6, reduction: str = "mean") -> None:
         super().__init__()

@@ -14,7 +14,7 @@ from torch import nn
 
 from ogm_lightning.channels import CHANNELS, OCCUPANCY, SEMANTIC_CLASSES
 from ogm_lightning.errors import ConfigError
-from ogm_lightning.losses import HeadBalance, build_loss, head_balance
+from ogm_lightning.losses import LOSSES, HeadBalance, build_loss, head_balance
 from ogm_lightning.models.heads import HeadSpec
 from ogm_lightning.resources import resolve_loss_ref
 
@@ -33,7 +33,8 @@ class HeadConfig:
             ``{name: ssim, window_size: 9}`` (optionally with ``weight``), a weighted sum
             ``{ssim: {weight: 1.0, window_size: 9}, l1: {weight: 0.5}}``; or a YAML file holding
             one of these (a path, or a name in the shipped configs such as ``loss/ssim``).
-            A lone ``bce`` under a sigmoid head is computed on the logits.
+            A lone loss that reads logits (``reads_logits``, e.g. ``bce``) under a sigmoid head is
+            computed on the logits.
         weight: weight of this head's loss in the total (≥ 0).
         layers: 1 = the study's single 1×1 convolution; > 1 = a small convolutional stack.
         hidden: width of the stack's intermediate convolutions.
@@ -184,17 +185,19 @@ def head_channels(heads: Sequence[HeadConfig]) -> list[str]:
 
 
 def _with_logits(spec: Any, activation: str, where: str) -> Any:
-    """The spec of a lone ``bce`` gets ``logits`` from the activation: under a sigmoid it reads
-    the logits (numerically safe); ``logits: true`` under any other activation is an error."""
-    if spec == "bce":
-        spec = {"name": "bce"}
-    if not (isinstance(spec, Mapping) and spec.get("name") == "bce" and "weight" not in spec):
+    """The spec of a lone loss whose class reads logits (``reads_logits``) gets ``logits`` from
+    the activation: under a sigmoid it reads the logits (numerically safe); ``logits: true``
+    under any other activation is an error. Other specs are returned unchanged."""
+    lone = {"name": spec} if isinstance(spec, str) else spec
+    if not (isinstance(lone, Mapping) and "weight" not in lone):
+        return spec
+    name = lone.get("name")
+    if not (isinstance(name, str) and getattr(LOSSES.get(name), "reads_logits", False)):
         return spec
     if activation == "sigmoid":
-        return {**spec, "logits": True}
-    if spec.get("logits"):
+        return {**lone, "logits": True}
+    if lone.get("logits"):
         raise ConfigError(
-            f"{where}: bce with logits: true needs activation: sigmoid, got {activation!r}"
+            f"{where}: {name} with logits: true needs activation: sigmoid, got {activation!r}"
         )
     return spec
-
