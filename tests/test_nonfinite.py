@@ -98,7 +98,7 @@ def test_nan_skip_mode_skips_counts_and_logs(tmp_path, small_arrays):
 
 def test_on_nonfinite_must_be_stop_or_skip():
     with pytest.raises(ConfigError, match="model.on_nonfinite must be one of"):
-        OGMTask(on_nonfinite="ignore")
+        OGMTask(backbone=PredRNNpp, on_nonfinite="ignore")
 
 
 def test_huge_lr_through_the_cli_stops_with_one_message(tmp_path, small_arrays):
