@@ -277,7 +277,7 @@ def test_fit_and_test_with_every_callback_wandb_offline(
     ]
     config = {
         "model": {
-            "backbone": {"num_hidden": [4], "patch_size": 8},
+            "backbone": {"init_args": {"num_hidden": [4], "patch_size": 8}},
             "heads": ["occupancy", "semantic"],
         },
         "data": {"root": str(toy_dataset), "batch_size": 2},
@@ -365,6 +365,7 @@ def test_cli_pushes_the_resolved_config_to_wandb(
     run = tmp_path / "clirun"
     args = [
         f"--config={CONFIGS / 'default.yaml'}",
+        f"--config={CONFIGS / 'backbone' / 'predrnnpp_cpu.yaml'}",
         f"--config={CONFIGS / 'trainer' / 'callbacks.yaml'}",
         f"--data.root={toy_dataset}",
         "--data.batch_size=2",
