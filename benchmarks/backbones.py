@@ -32,13 +32,15 @@ sys.path.insert(0, str(REPO))
 GRID = 128
 
 
-def _preset(name: str, size: str) -> dict:
+def _preset(name: str, size: str):
+    """The backbone factory of ``configs/backbone/<name>[_cpu].yaml`` (its class_path form)."""
     import yaml
 
+    from ogm_lightning.models.factory import factory_from_config
+
     stem = name if size == "paper" else f"{name}_cpu"
-    return yaml.safe_load((REPO / "configs" / "backbone" / f"{stem}.yaml").read_text())["model"][
-        "backbone"
-    ]
+    cfg = yaml.safe_load((REPO / "configs" / "backbone" / f"{stem}.yaml").read_text())
+    return factory_from_config(cfg["model"]["backbone"], where=f"configs/backbone/{stem}.yaml")
 
 
 def count_macs(model, frames, context: int) -> int:
@@ -94,11 +96,10 @@ def count_macs(model, frames, context: int) -> int:
 def run_one(name: str, size: str, batch: int, repeats: int) -> dict:
     import torch
 
-    from ogm_lightning.models import BackboneConfig, HeadSpec, ScheduledSampling, build_network
+    from ogm_lightning.models import HeadSpec, ScheduledSampling, build_network
 
     torch.manual_seed(0)
-    cfg = BackboneConfig(name=name, **{k: v for k, v in _preset(name, size).items() if k != "name"})
-    model = build_network(cfg, ["occupancy"], ["occupancy"], [HeadSpec(1)], context=5)
+    model = build_network(_preset(name, size), ["occupancy"], ["occupancy"], [HeadSpec(1)], context=5)
     params = sum(p.numel() for p in model.parameters())
     macs = count_macs(model.eval(), torch.rand(1, 10, 1, GRID, GRID), 5)
     model.train()
@@ -147,13 +148,10 @@ def analytic(name: str, size: str) -> dict:
     sequence on the ``meta`` device (shapes only)."""
     import torch
 
-    from ogm_lightning.models import BackboneConfig, HeadSpec, build_network
+    from ogm_lightning.models import HeadSpec, build_network
 
-    preset = {k: v for k, v in _preset(name, size).items() if k != "name"}
     with torch.device("meta"):
-        model = build_network(
-            BackboneConfig(name=name, **preset), ["occupancy"], ["occupancy"], [HeadSpec(1)]
-        )
+        model = build_network(_preset(name, size), ["occupancy"], ["occupancy"], [HeadSpec(1)])
         macs = count_macs(model.eval(), torch.empty(1, 10, 1, GRID, GRID), 5)
     return {"params": sum(p.numel() for p in model.parameters()), "gmac_seq": macs / 1e9}
 

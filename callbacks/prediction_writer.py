@@ -149,7 +149,7 @@ class PredictionWriter(BasePredictionWriter):
             source=self._source(trainer),
             extra={
                 "model": type(pl_module).__name__,
-                "backbone": getattr(getattr(pl_module, "backbone_cfg", None), "name", None),
+                "backbone": getattr(pl_module, "model_name", None),
                 "world_size": trainer.world_size,
             },
             preds_dtype=self.preds_dtype,

@@ -3,7 +3,7 @@
 The public API, importable from the top level (loaded lazily, so that ``import ogm_lightning`` in a
 data-generation worker does not pull in Lightning)::
 
-    from ogm_lightning import PredRNNpp, Persistence, OGMTask, OGMDataModule, build_loss, ...
+    from ogm_lightning import PredRNNpp, OGMTask, OGMDataModule, build_loss, ...
 """
 
 from __future__ import annotations
@@ -23,7 +23,6 @@ _EXPORTS: dict[str, str] = {
     "TAU": "ogm_lightning.models",
     "AAConvLSTM": "ogm_lightning.models",
     "MODELS": "ogm_lightning.models",
-    "Persistence": "ogm_lightning.models",
     "CausalLSTMCell": "ogm_lightning.models",
     "GHU": "ogm_lightning.models",
     "HeadSpec": "ogm_lightning.models",
@@ -58,7 +57,7 @@ _EXPORTS: dict[str, str] = {
     "load_manifest": "ogm_lightning.data",
     # task
     "OGMTask": "ogm_lightning.training.task",
-    "BackboneConfig": "ogm_lightning.models",
+    "BackboneFactory": "ogm_lightning.models",
     "HeadConfig": "ogm_lightning.training.head_config",
     # errors
     "OGMError": "ogm_lightning.errors",

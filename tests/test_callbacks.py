@@ -4,6 +4,7 @@ W&B offline (files in the run directory and in the offline W&B run, config pushe
 from __future__ import annotations
 
 import csv
+import functools
 import warnings
 from pathlib import Path
 from types import SimpleNamespace
@@ -202,9 +203,9 @@ class CountingModule(torch.nn.Module):
         self.device = torch.device("cpu")
         self.calls = 0
 
-    def forward(self, x, targets=None):
+    def forward(self, x):
         self.calls += 1
-        return (targets[:, 1:] * self.w, None)
+        return (x[:, 1:] * self.w, None)
 
 
 def test_rollouts_are_shared_while_the_weights_stay(toy_dataset: Path) -> None:
@@ -243,7 +244,7 @@ def test_fit_and_test_with_every_callback_wandb_offline(
     from lightning.pytorch.loggers import WandbLogger
 
     from ogm_lightning.data.datamodule import OGMDataModule
-    from ogm_lightning.models import BackboneConfig
+    from ogm_lightning.models import PredRNNpp
     from ogm_lightning.training.head_config import HeadConfig
     from ogm_lightning.training.task import OGMTask
 
@@ -252,7 +253,8 @@ def test_fit_and_test_with_every_callback_wandb_offline(
         HeadConfig(name="semantic", channels=list(SEMANTIC_CLASSES), activation="softmax"),
     ]
     task = OGMTask(
-        backbone=BackboneConfig(num_hidden=[4], filter_size=3, patch_size=8), heads=heads
+        backbone=functools.partial(PredRNNpp, num_hidden=[4], filter_size=3, patch_size=8),
+        heads=heads,
     )
     run = tmp_path / "run"
     task.run_dir = run
@@ -275,7 +277,7 @@ def test_fit_and_test_with_every_callback_wandb_offline(
     ]
     config = {
         "model": {
-            "backbone": {"num_hidden": [4], "patch_size": 8},
+            "backbone": {"init_args": {"num_hidden": [4], "patch_size": 8}},
             "heads": ["occupancy", "semantic"],
         },
         "data": {"root": str(toy_dataset), "batch_size": 2},
@@ -363,6 +365,7 @@ def test_cli_pushes_the_resolved_config_to_wandb(
     run = tmp_path / "clirun"
     args = [
         f"--config={CONFIGS / 'default.yaml'}",
+        f"--config={CONFIGS / 'backbone' / 'predrnnpp_cpu.yaml'}",
         f"--config={CONFIGS / 'trainer' / 'callbacks.yaml'}",
         f"--data.root={toy_dataset}",
         "--data.batch_size=2",

@@ -15,7 +15,7 @@ import pytest
 import torch
 from ddp_harness import on_two_launched_ranks
 
-from ogm_lightning import BackboneConfig, OGMDataModule, OGMTask
+from ogm_lightning import OGMDataModule, OGMTask, PredRNNpp
 from ogm_lightning.report.skill import is_skill_row
 
 N_TEST, N_VAL = 5, 3
@@ -26,7 +26,8 @@ def _evaluate(rank: int, root: str, devices: int, workdir: str) -> dict[str, Any
     """The test table and the validation scalars of a seeded tiny model on ``devices`` ranks."""
     torch.manual_seed(0)  # the same weights on every rank (test and validate broadcast none)
     task = OGMTask(
-        backbone=BackboneConfig(num_hidden=[2], filter_size=3, patch_size=8), metrics=METRICS
+        backbone=partial(PredRNNpp, num_hidden=[2], filter_size=3, patch_size=8),
+        metrics=METRICS,
     )
     dm = OGMDataModule(root=root, batch_size=2, num_workers=0, short_test_split="test")
     trainer = L.Trainer(

@@ -2,18 +2,19 @@
 
 from __future__ import annotations
 
+import functools
 from pathlib import Path
 
 import pytest
 import torch
 from helpers import REPO, assert_float_close, printed_config
 
+from ogm_lightning.channels import persistence_index
 from ogm_lightning.errors import ConfigError, ShapeError
 from ogm_lightning.models import (
     GHU,
     CausalLSTMCell,
     HeadSpec,
-    Persistence,
     PredRNNpp,
     ScheduledSampling,
     fold_patches,
@@ -144,9 +145,9 @@ def test_bad_model_config_errors() -> None:
         PredRNNpp(1, 1, [4], patch_size=1)(torch.rand(1, 4, 2, 8, 8), 2)
 
 
-def test_persistence_repeats_last_observed_frame() -> None:
+def test_persistence_index_repeats_last_observed_frame() -> None:
     x = torch.rand(2, 7, 3, 4, 4)
-    out = Persistence()(x, 3)
+    out = x[:, persistence_index(range(1, 7), 3)]
     assert out.shape == (2, 6, 3, 4, 4)
     torch.testing.assert_close(out[:, :2], x[:, :2])  # inside the context: previous frame
     for t in range(2, 6):
@@ -264,13 +265,12 @@ def test_benchmark_plain_port_computes_the_same_model():
 
 
 def test_backbone_compile_parses_through_the_cli_and_reaches_the_model():
-    from ogm_lightning.models import BackboneConfig, build_network
+    from ogm_lightning.models import build_network
 
     cfg = printed_config(["fit", "--run_dir=r", "--model.backbone.compile", "true"])
-    assert cfg["model"]["backbone"]["compile"] is True
-    assert BackboneConfig().compile is False
+    assert cfg["model"]["backbone"]["init_args"]["compile"] is True
     net = build_network(
-        BackboneConfig(num_hidden=[4], patch_size=2, compile=True),
+        functools.partial(PredRNNpp, num_hidden=[4], patch_size=2, compile=True),
         ["occupancy"],
         ["occupancy"],
         [HeadSpec(1)],

@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import functools
+
 import pytest
 import torch
 import torch.nn.functional as F
 
+from ogm_lightning.channels import persistence_index
 from ogm_lightning.errors import ConfigError, ShapeError
-from ogm_lightning.models import BackboneConfig, HeadSpec, Persistence, build_network
+from ogm_lightning.models import HeadSpec, PredRNNpp, SimVP, build_network
 from ogm_lightning.models.ego_motion import (
     ego_box,
     ego_motion_baseline,
@@ -23,8 +26,14 @@ from ogm_lightning.models.output_modes import (
     warp_frames,
 )
 
-SMALL = BackboneConfig(num_hidden=[8, 8], filter_size=3, patch_size=4)
-SIMVP = BackboneConfig(name="simvp", patch_size=2, hid_s=8, hid_t=16, n_s=2, n_t=2)
+SMALL = functools.partial(PredRNNpp, num_hidden=[8, 8], filter_size=3, patch_size=4)
+SIMVP = functools.partial(SimVP, patch_size=2, hid_s=8, hid_t=16, n_s=2, n_t=2)
+
+
+def _persistence(frames: torch.Tensor, context: int) -> torch.Tensor:
+    """What Persistence predicts in the rollout layout: frames ``1 … T − 1``, each the previous
+    frame inside the context and the last observed one after it."""
+    return frames[:, persistence_index(range(1, frames.shape[1]), context)]
 
 
 def _frames(b: int = 2, t: int = 10, size: int = 32, seed: int = 0) -> torch.Tensor:
@@ -39,7 +48,7 @@ def test_untrained_chunk_model_predicts_its_window_s_last_frame(mode):
     net = build_network(SIMVP, ["occupancy"], ["occupancy"], [HeadSpec(1)], output=mode)
     frames = _frames()
     pred = net(frames, 5)
-    assert torch.equal(pred[:, 4:], Persistence()(frames, 5)[:, 4:])
+    assert torch.equal(pred[:, 4:], _persistence(frames, 5)[:, 4:])
     assert torch.equal(pred[:, :4], frames[:, :1].expand(-1, 4, -1, -1, -1))
 
 
@@ -47,7 +56,7 @@ def test_untrained_chunk_model_predicts_its_window_s_last_frame(mode):
 def test_untrained_anchored_model_is_persistence_open_and_closed_loop(mode):
     net = build_network(SMALL, ["occupancy"], ["occupancy"], [HeadSpec(1)], output=mode)
     frames = _frames()
-    ref = Persistence()(frames, 5)
+    ref = _persistence(frames, 5)
     # closed loop after the context: the model's own predictions are fed back
     assert torch.equal(net(frames, 5), ref)
     # open loop: ground truth fed at every step predicts the previous frame at every step
@@ -103,7 +112,7 @@ def test_unknown_stays_unknown_unless_evidence_moves_in():
 def test_a_short_training_run_learns_a_constant_translation():
     torch.manual_seed(0)
     net = build_network(
-        BackboneConfig(num_hidden=[8], filter_size=3, patch_size=2),
+        functools.partial(PredRNNpp, num_hidden=[8], filter_size=3, patch_size=2),
         ["occupancy"], ["occupancy"], [HeadSpec(1)], output="warp",
     )  # fmt: skip
     # blobs that move one cell per frame towards +x; frames 0..3 observed, 4 predicted
@@ -158,7 +167,7 @@ def test_semantic_heads_start_from_the_occupancy_prior():
     prior = occupancy_prior(frames[:, 0], targets[1:])
     softmax_prior = (prior + 1e-3) / (prior + 1e-3).sum(dim=1, keepdim=True)
     torch.testing.assert_close(pred[:, 0, 1:], softmax_prior, rtol=1e-6, atol=1e-7)
-    assert torch.equal(pred[:, :, :1], Persistence()(frames, 5))
+    assert torch.equal(pred[:, :, :1], _persistence(frames, 5))
     # an occupied cell: P(occupied) shared by the four occupied classes; a free cell: free
     o = torch.tensor([1.0, 0.0, 0.5]).view(3, 1, 1, 1)
     p = occupancy_prior(o, targets[1:]).flatten(1)

@@ -13,12 +13,12 @@ PKG = Path(ogm_lightning.__file__).parent
 # What the README documents for each public name: the base class it subclasses, or the leading
 # parameters of its signature (the names a caller passes).
 MODULES = (
-    "PredRNNpp", "ConvLSTM", "PredRNN", "PredRNNv2", "SimVP", "TAU", "AAConvLSTM", "Persistence",
+    "PredRNNpp", "ConvLSTM", "PredRNN", "PredRNNv2", "SimVP", "TAU", "AAConvLSTM",
     "CausalLSTMCell", "GHU", "OutputMode",
 )  # fmt: skip
 LOSS_MODULES = ("SSIMLoss", "SinkhornLoss", "SinkhornL1Loss", "WeightedSumLoss")
 METRICS = ("MSE", "ImageSimilarity", "AveragePrecision", "Accuracy")
-DATACLASSES = ("BackboneConfig", "HeadConfig", "HeadSpec", "SyntheticConfig")
+DATACLASSES = ("HeadConfig", "HeadSpec", "SyntheticConfig")
 ERRORS = ("ConfigError", "DataError", "ShapeError")
 FUNCTIONS = {
     "build_loss": ("spec",),
@@ -35,6 +35,7 @@ FUNCTIONS = {
     "extrapolate_poses": ("context_poses", "horizon"),
 }
 OTHERS = (
+    "BackboneFactory",
     "LOSSES",
     "MODELS",
     "ScheduledSampling",

@@ -14,6 +14,7 @@ Usage (a few minutes on a busy 2-core machine)::
 from __future__ import annotations
 
 import argparse
+import functools
 import time
 
 import torch
@@ -22,7 +23,7 @@ from ogm_lightning.data import SyntheticConfig
 from ogm_lightning.data.datamodule import OGMDataModule
 from ogm_lightning.metrics.grid_metrics import MSE, AveragePrecision
 from ogm_lightning.metrics.skill import skill_score
-from ogm_lightning.models import BackboneConfig
+from ogm_lightning.models import PredRNNpp
 from ogm_lightning.models.output_modes import RESIDUAL_BOUNDS
 from ogm_lightning.training.task import OGMTask
 
@@ -32,7 +33,7 @@ def run(
 ) -> dict[str, float]:
     torch.manual_seed(seed)
     task = OGMTask(
-        backbone=BackboneConfig(num_hidden=[8, 8], filter_size=3, patch_size=8),
+        backbone=functools.partial(PredRNNpp, num_hidden=[8, 8], filter_size=3, patch_size=8),
         output="residual",
         output_bound=bound,
         lr=lr,
