@@ -201,12 +201,15 @@ def rollouts(
             items = [dataset[i] for i in chunk]
             x = torch.stack([it[0] for it in items]).to(pl_module.device)
             y = torch.stack([it[1] for it in items]).to(pl_module.device)
+            poses = None
+            if getattr(items[0], "poses", None) is not None:
+                poses = torch.stack([it.poses for it in items]).to(pl_module.device)
             with torch.no_grad():
                 if plugin is not None:
                     with plugin.forward_context():
-                        preds, _ = pl_module(x)
+                        preds, _ = pl_module(x, poses=poses)
                 else:
-                    preds, _ = pl_module(x)
+                    preds, _ = pl_module(x, poses=poses)
             yield x, y, preds.float().clamp(0, 1)
     finally:
         pl_module.train(was_training)

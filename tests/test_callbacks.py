@@ -203,7 +203,7 @@ class CountingModule(torch.nn.Module):
         self.device = torch.device("cpu")
         self.calls = 0
 
-    def forward(self, x):
+    def forward(self, x, *, poses=None):
         self.calls += 1
         return (x[:, 1:] * self.w, None)
 

@@ -149,6 +149,7 @@ def test_the_evaluator_scores_every_registered_baseline_with_a_skill_row_each(
     def needs_poses(ctx, horizon, *, poses=None, **options):
         raise AssertionError("a baseline that needs poses is not scored without them")
 
+    monkeypatch.delitem(BASELINES, "ego_motion")  # scored by its own tests; keep this one small
     monkeypatch.setitem(BASELINES, "zeros", Baseline("zeros", zeros))
     monkeypatch.setitem(BASELINES, "posed", Baseline("posed", needs_poses, needs_poses=True))
     assert baseline_names(poses=False) == ("persistence", "zeros")

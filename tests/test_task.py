@@ -118,7 +118,7 @@ def test_persistence_row_through_the_task_test_loop() -> None:
     target = torch.rand(3, 8, 1, 16, 16)
     task.on_test_start()
     task.test_step((target, target), 0)
-    result = task.evaluator.baseline["long"].compute()
+    result = task.evaluator.baselines["persistence"]["long"].compute()
     mse = result["horizons"][(2, "occupancy", "mse")]["value"]
     diff = target[:, 4:5] - target[:, 5:7]
     # the metric sums in float64, the reference mean in float32

@@ -21,15 +21,18 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
+import torch
 from torch import Tensor
 
 from ogm_lightning.channels import persistence_index
 from ogm_lightning.errors import ShapeError, unknown_name
+from ogm_lightning.models.ego_motion import ego_motion_baseline
 
 __all__ = [
     "BASELINES",
     "Baseline",
     "baseline_names",
+    "ego_motion",
     "get_baseline",
     "persistence",
     "register_baseline",
@@ -122,3 +125,25 @@ def persistence(
     read. ``(B, τ, C, H, W)`` → ``(B, horizon, C, H, W)``."""
     tau = context.shape[1]
     return context[:, persistence_index(range(tau, tau + horizon), tau)]
+
+
+_EGO_MOTION_OPTIONS = ("channels", "cell_size", "ego_mask", "mode")
+
+
+@register_baseline("ego_motion")
+def ego_motion(
+    context: Tensor, horizon: int, *, poses: Tensor | None = None, **options: Any
+) -> Tensor:
+    """The ego-motion baseline: the last observed frame moved by the ego's motion, resampled
+    once per horizon, exposed cells unknown, the ego box in place
+    (:func:`~ogm_lightning.models.ego_motion.ego_motion_baseline`). The motion is extrapolated
+    from the context poses (constant velocity and yaw rate) when ``poses`` are given, else
+    estimated from the context grids. Reads the options ``channels`` (names of the ``C``
+    channels), ``cell_size``, ``ego_mask`` and ``mode``; ignores the others.
+    ``(B, τ, C, H, W)`` → ``(B, horizon, C, H, W)``."""
+    kept = {k: options[k] for k in _EGO_MOTION_OPTIONS if options.get(k) is not None}
+    if "ego_mask" in kept:
+        kept["ego_mask"] = kept["ego_mask"].to(device=context.device, dtype=torch.bool)
+    if "channels" in kept:
+        kept["channels"] = list(kept["channels"])
+    return ego_motion_baseline(context, horizon, poses=poses, **kept)

@@ -168,7 +168,14 @@ class TestEvaluator:
             coll = parts[part]
             if coll is None:
                 continue
-            pred = get_baseline(name)(context, future, poses=poses, **self.spec.baseline_options)
+            pred = get_baseline(name)(
+                context,
+                future,
+                poses=poses,
+                channels=self.baseline_channels,
+                ego_mask=self.spec.ego_mask,
+                **self.spec.baseline_options,
+            )
             coll.update(pred.clamp(0, 1) if self.clamp else pred, fut_b, semantics)
 
     def results(self, name: str) -> dict[str, dict[str, Any]]:

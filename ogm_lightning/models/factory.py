@@ -175,6 +175,9 @@ def build_network(
     context: int = 5,
     output: str = "direct",
     output_bound: str = "gated",
+    output_resample: str = "bilinear",
+    future_poses: bool = False,
+    cell_size: float = 1 / 3,
 ) -> Rollout:
     """Instantiate the predictor: call ``backbone`` with the task's keywords.
 
@@ -188,6 +191,11 @@ def build_network(
             (:mod:`~ogm_lightning.models.output_modes`), the same for every backbone.
         output_bound: how an identity head's residual is bounded
             (:data:`~ogm_lightning.models.output_modes.RESIDUAL_BOUNDS`).
+        output_resample: how the warp resamples the last observed frame: ``bilinear``,
+            ``nearest`` or ``splat`` (:class:`~ogm_lightning.models.output_modes.OutputMode`).
+        future_poses: the warp moves by the future ego poses of the batch (a planner's intent)
+            instead of the motion extrapolated from the context poses; off by default.
+        cell_size: metres per grid cell, to turn poses into cell motion.
 
     Raises:
         ConfigError: an input channel that no head predicts (the rollout feeds predictions back),
@@ -212,7 +220,14 @@ def build_network(
         names.append(targets[start : start + h.channels])
         start += h.channels
     mode = build_output_mode(
-        output, [h.activation for h in specs], names, list(input_channels), bound=output_bound
+        output,
+        [h.activation for h in specs],
+        names,
+        list(input_channels),
+        bound=output_bound,
+        resample=output_resample,
+        future_poses=future_poses,
+        cell_size=cell_size,
     )
     net = backbone(
         in_channels=len(input_channels),

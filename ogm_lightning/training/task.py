@@ -94,6 +94,11 @@ class OGMTask(L.LightningModule):
             predicted flow, plus the correction); see ``docs/output_modes.md``.
         output_bound: how an identity head's residual is bounded
             (:data:`~ogm_lightning.models.output_modes.RESIDUAL_BOUNDS`).
+        output_resample: how the warp resamples the last observed frame, once per horizon:
+            ``bilinear``, ``nearest`` or ``splat`` (docs/output_modes.md).
+        future_poses: the warp moves by the batch's future ego poses (a planner's intent)
+            instead of the motion extrapolated from the context poses. Off by default; a run
+            that sets it sees the future and must be labelled so in every table.
         divergence_factor: stop training when the loss stays above this multiple of its
             starting level (``None``: off); docs/reliability.md.
         output_band: stop training when a raw head output leaves ``[−band, band]``.
@@ -119,6 +124,8 @@ class OGMTask(L.LightningModule):
         clamp_predictions: bool = True,
         output: str = "direct",
         output_bound: str = "gated",
+        output_resample: str = "bilinear",
+        future_poses: bool = False,
         divergence_factor: float | None = 20.0,
         output_band: float | None = 1e4,
     ) -> None:
@@ -159,8 +166,11 @@ class OGMTask(L.LightningModule):
             context=context,
             output=output,
             output_bound=output_bound,
+            output_resample=output_resample,
+            future_poses=future_poses,
         )
         self.output, self.output_bound = output, output_bound
+        self.future_poses = future_poses
         #: the model's row name in the test tables (its registry key or class name)
         self.model_name = model_name(self.net)
         self.losses = nn.ModuleList(
@@ -248,15 +258,24 @@ class OGMTask(L.LightningModule):
             # e.g. an SSIM window larger than the grid: fail before the first training step
             for loss_fn in self.losses:
                 loss_fn.check_grid(*manifest.grid_shape)
+            mode = getattr(getattr(self.net, "heads", None), "mode", None)
+            if mode is not None:  # the warp turns poses (metres) into cells at the data's scale
+                mode.cell_size = float(manifest.cell_size)
         self._balance = head_balances(self.head_cfgs, manifest)
 
     # ------------------------------------------------------------------ rollout and loss
-    def forward(self, inputs: Tensor, *, sampling_mask: Tensor | None = None):
+    def forward(
+        self, inputs: Tensor, *, sampling_mask: Tensor | None = None, poses: Tensor | None = None
+    ):
         """Roll out: ``inputs (B, T, C_in, H, W)`` → ``(preds, logits)`` each ``(B, T − 1, C_target, H, W)``.
 
         ``sampling_mask``: scheduled sampling's ``(T − 2, B)`` choice of ground truth over
-        prediction after the context (training only)."""
-        return self.net(inputs, self.context, sampling_mask=sampling_mask, return_logits=True)
+        prediction after the context (training only). ``poses``: the batch's ego poses
+        ``(B, T, 3)`` (x, y, yaw), or ``None``; the warp reads the context poses only unless
+        ``future_poses`` is set."""
+        return self.net(
+            inputs, self.context, sampling_mask=sampling_mask, return_logits=True, poses=poses
+        )
 
     def compute_loss(
         self, preds: Tensor, logits: Tensor, target: Tensor, reference: Tensor | None = None
@@ -293,7 +312,7 @@ class OGMTask(L.LightningModule):
         inputs, target = batch[0], batch[1]
         b, t = inputs.shape[:2]
         mask = self.sampling.mask(b, t, self.context, self.global_step, device=inputs.device)
-        preds, logits = self(inputs, sampling_mask=mask)
+        preds, logits = self(inputs, sampling_mask=mask, poses=_poses(batch))
         problem = self.guard.outputs(preds, logits)
         ref = persistence_frames(target, self.context)
         loss, parts = (
@@ -337,7 +356,7 @@ class OGMTask(L.LightningModule):
 
     def validation_step(self, batch: tuple[Tensor, Tensor], batch_idx: int) -> None:
         inputs, target = batch[0], batch[1]
-        preds, logits = self(inputs)
+        preds, logits = self(inputs, poses=_poses(batch))
         self.guard.validation(preds, logits, self.global_step, batch_idx)
         ref = persistence_frames(target, self.context)
         loss, parts = self.compute_loss(preds, logits, target[:, 1:], ref)
@@ -347,7 +366,7 @@ class OGMTask(L.LightningModule):
         fut_p = fut_p.clamp(0, 1)
         self.val_mse.update(fut_p, fut_t)
         if self.val_skill is not None:
-            self.val_skill.update(fut_p, target[:, : self.context, k], fut_t)
+            self.val_skill.update(fut_p, target[:, : self.context, k], fut_t, poses=_poses(batch))
 
     def on_validation_epoch_end(self) -> None:
         for key, value in self.val_loss.compute_and_reset().items():
@@ -361,8 +380,10 @@ class OGMTask(L.LightningModule):
 
     # ------------------------------------------------------------------ test: the two tables
     def evaluation_baselines(self) -> list[str]:
-        """The registered baselines scored beside the model; the batches carry no ego poses, so
-        those that need them are left out."""
+        """The registered baselines scored beside the model (Persistence and the ego-motion
+        baseline, which reads the batches' ego poses when they have them and estimates the
+        motion from the context grids otherwise); those that cannot run without poses are left
+        out."""
         return list(baseline_names(poses=False))
 
     def eval_spec(self) -> EvalSpec:
@@ -378,6 +399,7 @@ class OGMTask(L.LightningModule):
             ap_thresholds=self.ap_thresholds,
             eval_channels=list(getattr(dm, "eval_channels_in_use", []) or []),
             ego_mask=None if manifest is None else manifest.ego_mask(),
+            baseline_options={} if manifest is None else {"cell_size": float(manifest.cell_size)},
         )
 
     def on_test_start(self) -> None:
@@ -394,8 +416,10 @@ class OGMTask(L.LightningModule):
 
     def test_step(self, batch: tuple[Tensor, ...], batch_idx: int, dataloader_idx: int = 0) -> None:
         assert self.evaluator is not None
-        preds, _ = self(batch[0])
-        self.evaluator.update(preds, batch[1], batch[2] if len(batch) > 2 else None, dataloader_idx)
+        preds, _ = self(batch[0], poses=_poses(batch))
+        self.evaluator.update(
+            preds, batch[1], batch[2] if len(batch) > 2 else None, dataloader_idx, poses=_poses(batch)
+        )
 
     def on_test_epoch_end(self) -> None:
         assert self.evaluator is not None
@@ -414,7 +438,7 @@ class OGMTask(L.LightningModule):
     def predict_step(self, batch: tuple[Tensor, Tensor], batch_idx: int) -> dict[str, Tensor]:
         """One batch for the prediction writer (:func:`~ogm_lightning.evaluation.prediction_batch`)."""
         inputs, target = batch[0], batch[1]
-        preds, _ = self(inputs)
+        preds, _ = self(inputs, poses=_poses(batch))
         indices = None
         if self._trainer is not None:
             indices = getattr(self.trainer.predict_loop, "current_batch_indices", None)
@@ -441,3 +465,9 @@ class OGMTask(L.LightningModule):
             return opt
         sched = torch.optim.lr_scheduler.ExponentialLR(opt, gamma=self.lr_decay)
         return {"optimizer": opt, "lr_scheduler": {"scheduler": sched, "interval": "epoch"}}
+
+
+def _poses(batch: Any) -> Tensor | None:
+    """The ego poses ``(B, T, 3)`` of a batch (the data module's ``SequenceBatch.poses``), or
+    ``None`` for a batch without them (a plain tuple, or a data set without poses)."""
+    return getattr(batch, "poses", None)
