@@ -28,6 +28,7 @@ from ogm_lightning.callbacks import (
 from ogm_lightning.callbacks import _common as common
 from ogm_lightning.channels import SEMANTIC_CLASSES
 from ogm_lightning.errors import ConfigError
+from ogm_lightning.evaluation import BASELINES
 from ogm_lightning.metrics import metric_names
 
 
@@ -318,7 +319,7 @@ def test_fit_and_test_with_every_callback_wandb_offline(
     assert (media / "horizon_curves" / "fit_end.png").is_file()
     assert (media / "horizon_curves" / "test.png").is_file()
     rows = _read_csv(run / "tables" / "horizon_curves_test.csv")
-    assert {r["run"] for r in rows} == {"predrnnpp", "persistence"}
+    assert {r["run"] for r in rows} == {"predrnnpp", *BASELINES}
     assert {r["channel"] for r in rows} == set(task.target_channels)
     study, extra = metric_names("study"), metric_names("extra")
     # object recall per class (the semantic heads' channels) and size bucket, per step
@@ -327,7 +328,7 @@ def test_fit_and_test_with_every_callback_wandb_offline(
     assert {r["metric"] for r in rows} == {*study, *extra, *groups}
     assert {r["channel"] for r in rows if r["metric"] not in study} == {"occupancy"}
     assert max(int(r["step"]) for r in rows) == 15
-    assert len(rows) == 2 * (7 * len(study) + len(extra) + len(groups)) * 15
+    assert len(rows) == (1 + len(BASELINES)) * (7 * len(study) + len(extra) + len(groups)) * 15
     assert (media / "reliability_diagram" / "test_T15.png").is_file()
     fit_rows = _read_csv(run / "tables" / "horizon_curves_fit_end.csv")
     assert len(fit_rows) == 2 * 7 * 2 * 15 and {r["metric"] for r in fit_rows} == {"mse", "ap"}
