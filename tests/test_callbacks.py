@@ -331,7 +331,7 @@ def test_fit_and_test_with_every_callback_wandb_offline(
     assert len(rows) == (1 + len(BASELINES)) * (7 * len(study) + len(extra) + len(groups)) * 15
     assert (media / "reliability_diagram" / "test_T15.png").is_file()
     fit_rows = _read_csv(run / "tables" / "horizon_curves_fit_end.csv")
-    assert len(fit_rows) == 2 * 7 * 2 * 15 and {r["metric"] for r in fit_rows} == {"mse", "ap"}
+    assert len(fit_rows) == (1 + len(BASELINES)) * 7 * 2 * 15 and {r["metric"] for r in fit_rows} == {"mse", "ap"}
     stats = _read_csv(run / "tables" / "class_statistics.csv")
     assert {"train", "val"} <= {r["split"] for r in stats} and "vehicle" in {
         r["class"] for r in stats
