@@ -1,7 +1,8 @@
 # CPU-sized default: a small PredRNN++ on the built-in synthetic world, a few minutes on 2 cores.
-# It warps the last frame along a predicted flow plus a bounded correction (model.output: warp,
-# Persistence at initialisation; docs/output_modes.md); chosen by configs/ablation/anchored-search.yaml
-# (docs/results/anchored_search.md). The study presets (experiment/study_gpu*) set output: direct.
+# It moves the last observed frame once per horizon by the ego's motion (from the data set's ego
+# poses) plus a learned per-cell object flow, with nearest-cell resampling, and adds a bounded
+# correction (model.output: warp; untrained it is the ego-motion baseline; docs/output_modes.md,
+# docs/results/default_warp.md). The study presets (experiment/study_gpu*) set output: direct.
 # Loaded automatically by `python -m ogm_lightning fit|validate|test|predict`, followed by
 # backbone/predrnnpp_cpu.yaml (the network: model.backbone) and trainer/callbacks.yaml (the one home
 # of the callbacks list); any --config or --key value given on the command line overrides them. GPU preset: experiment/study_gpu. How configs compose:
@@ -32,6 +33,7 @@ model:
     decay_steps: 400
   output: warp
   output_bound: gated
+  output_resample: nearest
   lr: 0.003
   lr_decay: 0.977
   loss_frames: all
