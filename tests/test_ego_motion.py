@@ -22,6 +22,7 @@ from ogm_lightning.models.ego_motion import (
     ego_motion_baseline,
     estimate_shift,
     extrapolate_poses,
+    free_fill,
     move_grid,
     pose_cell_map,
     splat,
@@ -171,7 +172,13 @@ def test_baseline_exposed_cells_are_unknown_and_the_ego_box_stays():
         assert torch.equal(exposed, unknown_fill(CHANNELS, pred).view(-1, 1, 1).expand_as(exposed))
         inner = ~box[:, : 32 - 2 * k]
         moved = last[:, :, 2 * k :]
-        assert torch.equal(pred[:, :, : 32 - 2 * k][:, inner], moved[:, inner])
+        vacated = box[:, 2 * k :] & inner  # the cells whose source is the ego's footprint
+        kept = inner & ~vacated
+        assert torch.equal(pred[:, :, : 32 - 2 * k][:, kept], moved[:, kept])
+        free = free_fill(CHANNELS, pred).view(-1, 1)
+        assert vacated.any() and torch.equal(
+            pred[:, :, : 32 - 2 * k][:, vacated], free.expand(-1, int(vacated.sum()))
+        )  # no copy of the ego left behind: the ground it drove off is free
     torch.testing.assert_close(out[:, :, 1:].sum(dim=2), torch.ones(1, 3, 32, 32))
 
 

@@ -341,6 +341,22 @@ def ego_box(occupancy: Tensor, *, certain: float = 1 - 1e-3, window: float = 0.2
     return box & ~touches.view(-1, 1, 1)
 
 
+def free_fill(channels: Sequence[str], like: Tensor) -> Tensor:
+    """``(C,)`` value of observed free space per channel: occupancy 0, the ``free`` class 1,
+    every other class 0."""
+    values = [1.0 if c == "free" else 0.0 for c in channels]
+    return torch.tensor(values, dtype=like.dtype, device=like.device)
+
+
+def vacate_box(last: Tensor, box: Tensor | None, free: Tensor) -> Tensor:
+    """``last (N, C, H, W)`` with the cells of ``box`` (``(N, H, W)`` bool) set to ``free``
+    ``(C,)``: the ground the ego stands on is road it drives off, so moving the frame carries
+    free space there instead of a copy of the ego (which :func:`keep_box` puts back in place)."""
+    if box is None:
+        return last
+    return torch.where(box.unsqueeze(1), free.view(1, -1, 1, 1).to(last), last)
+
+
 def keep_box(moved: Tensor, last: Tensor, box: Tensor | None) -> Tensor:
     """``moved (N, C, H, W)`` with the cells of ``box`` (``(N, H, W)`` bool) taken from
     ``last``: the ego stays where it is in its own grid."""
@@ -504,7 +520,8 @@ def ego_motion_baseline(
     Every future frame is one resampling of the last context frame by the motion from it
     (:func:`future_motion`: the context poses at constant velocity and yaw rate, or the shift
     estimated from the context grids); cells with no source are unknown (occupancy 0.5, class
-    ``unknown``) and the ego box stays in place.
+    ``unknown``), the ego box stays in place, and the cells it leaves are free (the frame is
+    moved with its ego footprint read as free road, :func:`vacate_box`).
 
     Args:
         context: ``(B, τ, C, H, W)`` in [0, 1], the observed frames.
@@ -542,6 +559,7 @@ def ego_motion_baseline(
     last = context[:, -1]
     fill = unknown_fill(names, context)
     rep = last.unsqueeze(1).expand(b, horizon, c, h, w).reshape(b * horizon, c, h, w)
-    moved = move_grid(rep, (lin.reshape(-1, 2, 2), shift.reshape(-1, 2)), mode, fill)
     box_rep = box.unsqueeze(1).expand(b, horizon, h, w).reshape(b * horizon, h, w)
+    source = vacate_box(rep, box_rep, free_fill(names, context))
+    moved = move_grid(source, (lin.reshape(-1, 2, 2), shift.reshape(-1, 2)), mode, fill)
     return keep_box(moved, rep, box_rep).view(b, horizon, c, h, w)

@@ -46,6 +46,7 @@ from ogm_lightning.models.ego_motion import (
     RESAMPLING_MODES,
     CellMap,
     compose_maps,
+    free_fill,
     identity_map,
     invert_map,
     keep_box,
@@ -53,6 +54,7 @@ from ogm_lightning.models.ego_motion import (
     sample,
     splat,
     unknown_fill,
+    vacate_box,
 )
 
 __all__ = [
@@ -380,13 +382,14 @@ class OutputMode(nn.Module):
         source = map_points(rigid, pos - objects, h, w)
         names = [c for ch in self.head_channels for c in ch]
         fill = unknown_fill(names, f)
+        anchor = vacate_box(base.anchor, box, free_fill(names, f))
         if self.resample == "splat":
             back = map_points(invert_map(rigid), pos, h, w)
-            moved = splat(base.anchor, back + _sample_field(objects, back), fill)
+            moved = splat(anchor, back + _sample_field(objects, back), fill)
         else:
-            moved = sample(base.anchor, source, "bilinear", fill)
+            moved = sample(anchor, source, "bilinear", fill)
             if self.resample == "nearest":
-                moved = moved + (sample(base.anchor, source, "nearest", fill) - moved).detach()
+                moved = moved + (sample(anchor, source, "nearest", fill) - moved).detach()
         moved = keep_box(moved, base.anchor, box)
         sizes = [len(ch) for ch in self.head_channels]
         pred, logits = self._corrected(raw[:n], list(moved.split(sizes, dim=1)))
