@@ -3,7 +3,9 @@
 # SSIM (11x11 window, the study's torchgeometry form) on the toy world, in the warp output mode
 # at lr 3e-3 (the fed frame moved by a predicted flow plus a zero-initialised correction; the
 # best setting of the output-mode search), on the schedule of cpu-toy-loss-study.yaml. The
-# predrnnpp rows are that study's warp_l1 and warp_ssim runs, trained again here.
+# predrnnpp rows repeat that study's warp_l1 and warp_ssim settings; the committed results
+# (docs/results/cpu-backbone-loss-study/predrnnpp_*) are copies of those runs, not trained a
+# second time.
 #
 #   python -m ogm_lightning ablate configs/ablation/cpu-backbone-loss-study.yaml          # run + table
 #   python -m ogm_lightning ablate configs/ablation/cpu-backbone-loss-study.yaml --print_only true  # commands only

@@ -5,7 +5,8 @@ the study's tables from them, with the thesis's values beside the rows that repr
     python docs/results/scripts/study_tables.py tables docs/results/cpu-toy-loss-study
 
 ``collect`` copies, per finished run (``ABLATE_DONE``): ``provenance.json`` (commit, exact
-commands), ``config.yaml`` (the resolved config), ``tables/{metrics,metrics_extra,curves}.csv``,
+commands; the repository root's absolute path is stripped, so its paths are relative to the
+repository root), ``config.yaml`` (the resolved config), ``tables/{metrics,metrics_extra,curves}.csv``,
 the last validation prediction grid (``grid.png``; the semantic maps ``semantic.png``
 where the run has one) and the test horizon curves (``horizon_curves.png``); plus the runner's
 ``comparison*.{md,csv}``. Checkpoints and predictions stay in ``runs/``.
@@ -71,6 +72,8 @@ STUDY_CLASS_AP: dict[int, dict[str, tuple[float, float]]] = {
         "unknown": (0.880, 0.097),
     },
 }
+# the repository root (this file is docs/results/scripts/study_tables.py)
+ROOT = Path(__file__).resolve().parents[3]
 CLASSES = ("vehicle", "pedestrian", "cyclist")
 SEMANTIC = ("free", "vehicle", "pedestrian", "cyclist", "static", "unknown")
 
@@ -83,8 +86,11 @@ def collect(src: Path, dest: Path) -> None:
     for rd in sorted(p for p in src.iterdir() if (p / "ABLATE_DONE").is_file()):
         out = dest / rd.name
         out.mkdir(exist_ok=True)
-        for name in ("provenance.json", "config.yaml"):
-            shutil.copy(rd / name, out / name)
+        # the runner records absolute paths (ablation file, interpreter, configs): make them
+        # relative to the repository root, so that the commands paste on another checkout
+        text = (rd / "provenance.json").read_text()
+        (out / "provenance.json").write_text(text.replace(f"{ROOT}/", ""))
+        shutil.copy(rd / "config.yaml", out / "config.yaml")
         for name in ("metrics.csv", "metrics_extra.csv", "curves.csv"):
             shutil.copy(rd / "tables" / name, out / name)
         media = rd / "media"
