@@ -6,6 +6,10 @@ The callback accepts what ``predict_step`` returns per batch, a mapping with
 * ``target``: ``(B, horizon, C, H, W)`` ground truth of the same frames (required);
 * ``context``: ``(B, context, C_in, H, W)`` observed input frames (optional; stored when present
   in the first batch, and then required in every batch);
+* ``flow``, ``true_flow``, ``observed``, ``poses``: the optional arrays of the predictions
+  format (:data:`~ogm_lightning.data.predictions.OPTIONAL_ARRAYS`: the model's per-step flow, the
+  true flow and observed codes of the predicted frames, the ego poses of the sequence; each
+  stored when present in the first batch, and then required in every batch);
 * ``index``: ``(B,)`` data set indices of the batch items (optional; without it the indices that
   Lightning tracks from the sampler are used, which are data set indices for a map-style data set,
   also under a ``DistributedSampler``).
@@ -32,7 +36,7 @@ from typing import Any
 import lightning as L
 from lightning.pytorch.callbacks import BasePredictionWriter
 
-from ogm_lightning.data.predictions import PredictionsWriter
+from ogm_lightning.data.predictions import OPTIONAL_ARRAYS, PredictionsWriter
 from ogm_lightning.errors import ConfigError, DataError
 
 __all__ = ["PredictionWriter"]
@@ -138,6 +142,9 @@ class PredictionWriter(BasePredictionWriter):
         if ctx is not None:
             ctx_channels = self.context_channels or list(getattr(pl_module, "input_channels", []))
             context = int(ctx.shape[1])
+        optional = [a for a in OPTIONAL_ARRAYS if prediction.get(a) is not None]
+        manifest = getattr(trainer.datamodule, "manifest", None)
+        cell_size = getattr(manifest, "cell_size", None)
         writer = PredictionsWriter(
             self._resolve_out_dir(trainer, pl_module),
             num_sequences=self._num_sequences,
@@ -151,8 +158,10 @@ class PredictionWriter(BasePredictionWriter):
                 "model": type(pl_module).__name__,
                 "backbone": getattr(pl_module, "model_name", None),
                 "world_size": trainer.world_size,
+                **({"cell_size": float(cell_size)} if cell_size is not None else {}),
             },
             preds_dtype=self.preds_dtype,
+            optional=optional,
         )
         if trainer.is_global_zero:
             writer.create()
@@ -192,6 +201,7 @@ class PredictionWriter(BasePredictionWriter):
             preds=prediction["preds"],
             target=prediction["target"],
             context=prediction.get("context"),
+            **{a: prediction.get(a) for a in OPTIONAL_ARRAYS},
         )
 
     def on_predict_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:

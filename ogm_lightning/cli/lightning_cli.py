@@ -184,6 +184,7 @@ class OGMCLI(LightningCLI):
                 init.pop("anonymous", None)
 
     def after_test(self) -> None:
+        from ogm_lightning.evaluation import FLOW_TABLE_STEM, FLOW_TABLE_TITLE
         from ogm_lightning.report import print_table, write_curves, write_table
 
         model = self.model
@@ -193,6 +194,10 @@ class OGMCLI(LightningCLI):
         out = self.run_dir / "tables"
         paths = [*write_table(table, out), write_curves(model.test_results, out)]
         print_table(table)
+        flow = getattr(model, "test_flow_report", None)
+        if flow is not None:
+            paths += write_table(flow, out, stem=FLOW_TABLE_STEM)
+            print_table(flow, title=FLOW_TABLE_TITLE)
         print(f"tables written to {', '.join(str(p) for p in paths)}")
 
     def after_predict(self) -> None:

@@ -25,8 +25,19 @@ from ogm_lightning.evaluation.baselines import (
     register_baseline,
 )
 from ogm_lightning.evaluation.evaluator import TestEvaluator, merged
+from ogm_lightning.evaluation.flow_table import (
+    BASELINE_FLOWS,
+    FLOW_TABLE_STEM,
+    FLOW_TABLE_TITLE,
+    FlowBatch,
+    OccupancyFlowTable,
+    flow_table,
+    object_truth,
+    per_step_flow,
+    predicted_objects,
+)
 from ogm_lightning.evaluation.frames import future_frames, prediction_batch
-from ogm_lightning.evaluation.score import score_predictions
+from ogm_lightning.evaluation.score import score_flow_table, score_predictions
 from ogm_lightning.evaluation.semantics import semantic_source, semantic_truth
 from ogm_lightning.evaluation.spec import DEFAULT_AP_THRESHOLDS, DEFAULT_HORIZONS, EvalSpec
 from ogm_lightning.evaluation.tables import result_headline, result_tables
@@ -34,25 +45,35 @@ from ogm_lightning.evaluation.validation import SKILL_METRICS, BaselineSkill, Lo
 
 __all__ = [
     "BASELINES",
+    "BASELINE_FLOWS",
     "DEFAULT_AP_THRESHOLDS",
     "DEFAULT_HORIZONS",
     "SKILL_METRICS",
     "Baseline",
     "BaselineSkill",
     "EvalSpec",
+    "FLOW_TABLE_STEM",
+    "FLOW_TABLE_TITLE",
+    "FlowBatch",
     "LossMean",
+    "OccupancyFlowTable",
     "StepMSE",
     "TestEvaluator",
     "baseline_names",
     "ego_motion",
+    "flow_table",
     "future_frames",
     "get_baseline",
     "merged",
+    "object_truth",
+    "per_step_flow",
     "persistence",
     "prediction_batch",
+    "predicted_objects",
     "register_baseline",
     "result_headline",
     "result_tables",
+    "score_flow_table",
     "score_predictions",
     "semantic_source",
     "semantic_truth",

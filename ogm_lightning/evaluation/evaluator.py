@@ -12,6 +12,15 @@ from torch import Tensor
 
 from ogm_lightning.errors import ConfigError, DataError
 from ogm_lightning.evaluation.baselines import get_baseline
+from ogm_lightning.evaluation.flow_table import (
+    BASELINE_FLOWS,
+    FlowBatch,
+    OccupancyFlowTable,
+    flow_table,
+    object_truth,
+    per_step_flow,
+    predicted_objects,
+)
 from ogm_lightning.evaluation.frames import future_frames
 from ogm_lightning.evaluation.spec import EvalSpec
 from ogm_lightning.evaluation.tables import result_headline, result_tables
@@ -19,6 +28,8 @@ from ogm_lightning.metrics.collection import OGMMetricCollection
 from ogm_lightning.report import MetricTable
 
 __all__ = ["TestEvaluator", "merged"]
+
+_MODEL_ROW = "__model__"  # the model's row in the occupancy-flow table before it is named
 
 _PARTS = ("short", "long")
 
@@ -55,6 +66,9 @@ class TestEvaluator:
         clamp: clamp predictions to [0, 1] before scoring; without it values outside are
             scored as they are (no range check).
         device: where the metric states live (default: the CPU).
+        flow_table: also score the occupancy-flow table (:mod:`.flow_table`) of the model,
+            Persistence and the ego-motion baseline, when the predicted channels hold the
+            occupancy channel or the object classes.
         collection_options: more options of :meth:`EvalSpec.collection` (e.g.
             ``sync_on_compute=False`` for one rank's own evaluation).
     """
@@ -71,6 +85,7 @@ class TestEvaluator:
         baseline_channels: Sequence[str] | None = None,
         clamp: bool = True,
         device: torch.device | str | None = None,
+        flow_table: bool = True,
         **collection_options: Any,
     ) -> None:
         horizons = sorted(int(h) for h in spec.horizons)
@@ -105,6 +120,30 @@ class TestEvaluator:
             get_baseline(name).name: {part: make(part, self.baseline_channels) for part in _PARTS}
             for name in (baselines if self.baseline_channels else ())
         }
+        places = spec.places
+        self._truth_channels = list(spec.channels)
+        scorable = bool(places) or "occupancy" in self._truth_channels
+        self.model_row = _MODEL_ROW
+        self.flow: OccupancyFlowTable | None = None
+        if flow_table and scorable:
+            self.flow = OccupancyFlowTable(
+                splits,
+                baselines=list(self.baselines),
+                validate_args=self.clamp,
+                device=device,
+                **{k: v for k, v in collection_options.items() if k == "sync_on_compute"},
+            )
+
+    def flow_truth(self, target: Tensor, extra: Tensor | None) -> Tensor:
+        """``(B, T, H, W)`` the occupancy-flow table's ground truth (object occupancy,
+        :func:`~.flow_table.object_truth`) of ``target (B, T, C, H, W)`` and the evaluation-only
+        channels ``extra`` of the same frames; the cells of the ego footprint (``spec.ego_mask``)
+        are left out: the ego is not one of the objects scored."""
+        truth = object_truth(self.spec.places, self._truth_channels, target, extra)
+        mask = self.spec.ego_mask
+        if mask is None:
+            return truth
+        return truth.masked_fill(mask.to(device=truth.device, dtype=torch.bool), 0.0)
 
     @property
     def needs_semantics(self) -> bool:
@@ -119,18 +158,40 @@ class TestEvaluator:
         dataloader_idx: int = 0,
         *,
         poses: Tensor | None = None,
+        warp_flow: Tensor | None = None,
+        flow: Tensor | None = None,
+        observed: Tensor | None = None,
     ) -> None:
         """Score one batch of rollouts: ``preds (B, T − 1, C, H, W)`` of the model, the sequence
         ``target (B, T, C, H, W)``, the evaluation-only channels ``extra (B, T, C_eval, H, W)``
         (or ``None``) and the ego ``poses (B, T, 3)`` (or ``None``); the baselines see the
-        context ``target[:, :τ]``."""
+        context ``target[:, :τ]``. For the occupancy-flow table: the model's ``warp_flow (B, T −
+        1, 2, H, W)`` (:attr:`~ogm_lightning.models.rollout.Rollout.warp_flow`, or ``None``), the
+        true ``flow (B, T, 2, H, W)`` and the ``observed (B, T, H, W)`` codes of the batch (or
+        ``None``)."""
         fut_p, fut_t = future_frames(preds, target, self.context)
         sem = None
         if self.needs_semantics:
             full = self.spec.semantics(target, extra)
             sem = None if full is None else full[:, self.context :]
         context = target[:, : self.context, self._baseline_idx]
-        self.score(fut_p, fut_t, sem, context=context, poses=poses, dataloader_idx=dataloader_idx)
+        fb = None
+        needs_extra = any(where == "eval" for where, _ in self.spec.places)
+        if self.flow is not None and (extra is not None or not needs_extra):
+            tau = self.context
+            h = fut_t.shape[1]
+            truth = self.flow_truth(
+                target[:, tau - 1 :], None if extra is None else extra[:, tau - 1 :]
+            )
+            fb = FlowBatch.from_sequence(
+                truth,
+                pred_flow=None if warp_flow is None else per_step_flow(warp_flow[:, tau - 1 :]),
+                true_flow=None if flow is None else flow[:, tau : tau + h],
+                observed=None if observed is None else observed[:, tau : tau + h],
+            )
+        self.score(
+            fut_p, fut_t, sem, context=context, poses=poses, dataloader_idx=dataloader_idx, flow=fb
+        )
 
     def score(
         self,
@@ -141,11 +202,14 @@ class TestEvaluator:
         context: Tensor | None,
         poses: Tensor | None = None,
         dataloader_idx: int = 0,
+        flow: FlowBatch | None = None,
     ) -> None:
         """Score one batch of future frames: ``preds``, ``target`` ``(B, S, C, H, W)`` (the
         frames after the context), object recall's ground truth ``semantics (B, S, K, H, W)``
         (or ``None``), the observed frames ``context (B, τ, C_b, H, W)`` of the
-        ``baseline_channels`` (``None``: no baseline row this batch) and the ego ``poses``.
+        ``baseline_channels`` (``None``: no baseline row this batch), the ego ``poses`` and the
+        occupancy-flow table's inputs ``flow`` (``None``: no occupancy-flow rows this batch; the
+        model's flow in :attr:`FlowBatch.pred_flow`).
 
         Raises:
             DataError: fewer future frames than the longest horizon.
@@ -160,23 +224,35 @@ class TestEvaluator:
                 f"test sequences give {future} future frames but the test horizons ask for "
                 f"{metrics.frames_needed}; set data.test_horizon >= {metrics.frames_needed}"
             )
-        metrics.update(preds.clamp(0, 1) if self.clamp else preds, target, semantics)
+        scored = preds.clamp(0, 1) if self.clamp else preds
+        metrics.update(scored, target, semantics)
+        places = self.spec.places
+        if flow is not None and self.flow is not None:
+            occ = predicted_objects(places, self._truth_channels, self.spec.channels, scored)
+            if occ is not None:
+                self.flow.update(self.model_row, part, occ, flow, flow.pred_flow)
         if context is None:
             return
         fut_b = target[:, :, self._baseline_idx]
+        options = {
+            "poses": poses,
+            "channels": self.baseline_channels,
+            "ego_mask": self.spec.ego_mask,
+            **self.spec.baseline_options,
+        }
         for name, parts in self.baselines.items():
             coll = parts[part]
             if coll is None:
                 continue
-            pred = get_baseline(name)(
-                context,
-                future,
-                poses=poses,
-                channels=self.baseline_channels,
-                ego_mask=self.spec.ego_mask,
-                **self.spec.baseline_options,
-            )
-            coll.update(pred.clamp(0, 1) if self.clamp else pred, fut_b, semantics)
+            pred = get_baseline(name)(context, future, **options)
+            pred = pred.clamp(0, 1) if self.clamp else pred
+            coll.update(pred, fut_b, semantics)
+            if flow is None or self.flow is None or name not in self.flow.baselines:
+                continue
+            occ = predicted_objects(places, self._truth_channels, self.baseline_channels, pred)
+            if occ is not None:
+                base_flow = BASELINE_FLOWS[name](context, future, **options)
+                self.flow.update(name, part, occ, flow, base_flow)
 
     def results(self, name: str) -> dict[str, dict[str, Any]]:
         """``{name: model result, baseline: result, ...}``, each the merge of the short and long
@@ -192,3 +268,17 @@ class TestEvaluator:
         rows = self.results(name)
         table = result_tables(rows, name)
         return rows, table, result_headline(rows, table)
+
+    def flow_results(self, name: str) -> dict[str, dict[str, Any]]:
+        """The occupancy-flow table's results ``{name: model, baseline: ...}`` (rows that got a
+        batch; empty without the table); a collective under DDP."""
+        if self.flow is None:
+            return {}
+        rows = self.flow.results()
+        return {(name if row == self.model_row else row): r for row, r in rows.items()}
+
+    def flow_report(self, name: str) -> tuple[dict[str, dict[str, Any]], MetricTable | None]:
+        """``(results, table)`` of the occupancy-flow table (:func:`~.flow_table.flow_table`;
+        ``None`` when nothing was scored)."""
+        rows = self.flow_results(name)
+        return rows, flow_table(rows)

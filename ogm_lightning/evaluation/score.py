@@ -4,15 +4,22 @@
 What is scored, and how it matches ``test`` (both go through :class:`~.evaluator.TestEvaluator`):
 
 * the model row: ``preds`` against ``target``, the frames ``1 .. horizon`` after the context;
-* one row per registered baseline that needs no ego poses, predicted from the stored context
-  frames for the predicted channels that the context holds (the model's inputs; ``test`` gives
-  the baselines the same frames of the target sequence);
+* one row per registered baseline, predicted from the stored context frames for the predicted
+  channels that the context holds (the model's inputs; ``test`` gives the baselines the same
+  frames of the target sequence) and the stored ego poses (``poses``, as ``test`` passes the
+  batch's; without them the baselines that need poses are left out and the ego-motion baseline
+  estimates the motion from the context grids), with the data set's cell size (the
+  manifest's ``extra.cell_size``, else the source data set's);
 * object recall's ground-truth classes: the dynamic classes among the predicted channels, else
   read from the source data set (``manifest.source.root`` / ``split``, row ``i`` = sequence
   ``i``), as ``test`` reads them from its evaluation-only channels; without them the objects are
   the occupied components of the target;
 * the ego footprint of the source data set's manifest (``ego``): object recall and precision
-  leave out the component that holds it.
+  leave out the component that holds it;
+* the occupancy-flow table (:mod:`.flow_table`, :func:`score_flow_table`'s rows): the object
+  occupancy of the last context frame (stored context, else the source data set) and of the
+  predicted frames, the stored model flow (``flow``), true flow (``true_flow``) and observed codes
+  (``observed``) where the directory holds them.
 """
 
 from __future__ import annotations
@@ -30,11 +37,12 @@ from ogm_lightning.data.predictions import Predictions, decode, load_predictions
 from ogm_lightning.errors import ConfigError, DataError
 from ogm_lightning.evaluation.baselines import baseline_names
 from ogm_lightning.evaluation.evaluator import TestEvaluator
+from ogm_lightning.evaluation.flow_table import FlowBatch
 from ogm_lightning.evaluation.spec import DEFAULT_AP_THRESHOLDS, DEFAULT_HORIZONS, EvalSpec
 from ogm_lightning.metrics.objects import DYNAMIC_CLASSES
 from ogm_lightning.metrics.registry import check_metric_names, metric_names
 
-__all__ = ["score_predictions"]
+__all__ = ["score_flow_table", "score_predictions"]
 
 
 class _Source:
@@ -84,7 +92,8 @@ def score_predictions(
     batch_size: int = 8,
     name: str | None = None,
 ) -> dict[str, Any]:
-    """Score a predictions directory with the registered metrics, as ``test`` does.
+    """Score a predictions directory with the registered metrics, as ``test`` does (the study's
+    and the extra tables' rows; :func:`score_flow_table` gives the occupancy-flow table's too).
 
     Args:
         pred_dir: a ``predict`` output (``<run_dir>/predictions``).
@@ -92,8 +101,8 @@ def score_predictions(
         horizons: frames averaged over (default
             :data:`~ogm_lightning.evaluation.DEFAULT_HORIZONS`, those up to the stored
             horizon, else the stored horizon).
-        baseline: also score the registered baselines that need no ego poses (they need the
-            stored context frames).
+        baseline: also score the registered baselines (they need the stored context frames;
+            those that need ego poses also the stored poses).
         data_root: the source data set (default: the one the manifest names, when it exists).
         ap_thresholds: AP bins (``None``: exact AP).
         batch_size: sequences per update.
@@ -106,6 +115,42 @@ def score_predictions(
     Raises:
         ConfigError: unknown metrics, horizons longer than the stored ones.
         DataError: an unreadable predictions directory or data set.
+    """
+    return score_flow_table(
+        pred_dir,
+        metrics=metrics,
+        horizons=horizons,
+        baseline=baseline,
+        data_root=data_root,
+        ap_thresholds=ap_thresholds,
+        batch_size=batch_size,
+        name=name,
+        flow_table=False,
+    )[0]
+
+
+def score_flow_table(
+    pred_dir: str | Path,
+    *,
+    metrics: Sequence[str] | None = None,
+    horizons: Sequence[int] | None = None,
+    baseline: bool = True,
+    data_root: str | Path | None = None,
+    ap_thresholds: int | None = DEFAULT_AP_THRESHOLDS,
+    batch_size: int = 8,
+    name: str | None = None,
+    flow_table: bool = True,
+) -> tuple[dict[str, Any], dict[str, Any]]:
+    """:func:`score_predictions` and the occupancy-flow table of the same pass.
+
+    Args:
+        flow_table: also score the occupancy-flow table (else its results are empty).
+        others: as :func:`score_predictions`.
+
+    Returns:
+        ``(results, flow_results)``: :func:`score_predictions`'s, and ``{row: result}`` of the
+        occupancy-flow table (:meth:`~.evaluator.TestEvaluator.flow_results`; empty when the
+        predicted channels hold neither the occupancy channel nor the object classes).
     """
     preds = load_predictions(pred_dir)
     m = preds.manifest
@@ -125,6 +170,9 @@ def score_predictions(
             )
     source = _Source(preds, data_root)
     evals = source.eval_channels(m.channels)
+    cell_size = m.extra.get("cell_size")
+    if cell_size is None and source.manifest is not None:
+        cell_size = source.manifest.cell_size
     spec = EvalSpec(
         m.channels,
         metrics=names,
@@ -132,33 +180,78 @@ def score_predictions(
         ap_thresholds=ap_thresholds,
         eval_channels=evals,
         ego_mask=source.ego_mask(),
+        baseline_options={} if cell_size is None else {"cell_size": float(cell_size)},
     )
     ctx_channels = list(m.context_channels or [])
     shown = [c for c in m.channels if c in ctx_channels]
     scored = baseline and preds.context is not None and bool(shown) and m.context > 0
+    stored = preds.optional
     evaluator = TestEvaluator(
         spec,
         context=m.context,
-        baselines=baseline_names(poses=False) if scored else (),
+        baselines=baseline_names(poses="poses" in stored) if scored else (),
         baseline_channels=shown,
+        flow_table=flow_table and m.context > 0,
         sync_on_compute=False,
     )
-    needs_eval = evaluator.needs_semantics and any(w == "eval" for w, _ in spec.places)
+    has_eval = any(w == "eval" for w, _ in spec.places)
+    needs_eval = (evaluator.needs_semantics or evaluator.flow is not None) and has_eval
     n = m.num_sequences
     for start in range(0, n, batch_size):
         rows = slice(start, min(n, start + batch_size))
         p = torch.from_numpy(decode("preds", preds.preds[rows]))
         t = torch.from_numpy(decode("target", preds.target[rows]))
+        # evaluation-only channels of the last context frame and the predicted ones
+        extra = (
+            source.frames(rows, m.context - 1, m.context + m.horizon, evals)
+            if needs_eval and m.context > 0
+            else None
+        )
         sem = None
         if evaluator.needs_semantics:
-            extra = (
-                source.frames(rows, m.context, m.context + m.horizon, evals) if needs_eval else None
-            )
-            sem = spec.semantics(t, extra)
-        context = None
-        if scored:
-            assert preds.context is not None
+            sem = spec.semantics(t, None if extra is None else extra[:, 1:])
+        ctx = None
+        if preds.context is not None:
             ctx = torch.from_numpy(decode("context", preds.context[rows]))
-            context = ctx[:, :, [ctx_channels.index(c) for c in shown]]
-        evaluator.score(p, t, sem, context=context)
-    return evaluator.results(name or str(m.extra.get("backbone") or "model"))
+        context = ctx[:, :, [ctx_channels.index(c) for c in shown]] if scored else None
+        opt = {k: torch.from_numpy(np.asarray(stored[k][rows])) for k in stored}
+        flow = None
+        if evaluator.flow is not None and (extra is not None or not has_eval):
+            last = _last_context(source, rows, m, ctx, ctx_channels)
+            truth = evaluator.flow_truth(torch.cat((last, t), dim=1), extra)
+            flow = FlowBatch.from_sequence(
+                truth,
+                pred_flow=opt.get("flow"),
+                true_flow=opt.get("true_flow"),
+                observed=opt.get("observed"),
+            )
+        evaluator.score(p, t, sem, context=context, poses=opt.get("poses"), flow=flow)
+    label = name or str(m.extra.get("backbone") or "model")
+    return evaluator.results(label), evaluator.flow_results(label)
+
+
+def _last_context(
+    source: _Source,
+    rows: slice,
+    m: Any,
+    ctx: torch.Tensor | None,
+    ctx_channels: Sequence[str],
+) -> torch.Tensor:
+    """``(B, 1, C, H, W)`` the predicted channels of the last context frame: from the stored
+    context where it holds them, else from the source data set.
+
+    Raises:
+        DataError: a channel in neither.
+    """
+    if ctx is not None and all(c in ctx_channels for c in m.channels):
+        return ctx[:, -1:, [list(ctx_channels).index(c) for c in m.channels]]
+    if source.array is None or source.manifest is None:
+        raise DataError(
+            f"score: the occupancy-flow table needs the last context frame of {list(m.channels)}; "
+            f"{m.root} stores the context of {list(ctx_channels)} and the source data set "
+            "cannot be opened (pass --data-root)"
+        )
+    missing = [c for c in m.channels if c not in source.manifest.channels]
+    if missing:
+        raise DataError(f"score: the source data set has no channels {missing}")
+    return source.frames(rows, m.context - 1, m.context, list(m.channels))

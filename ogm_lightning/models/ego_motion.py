@@ -40,6 +40,7 @@ __all__ = [
     "compose_maps",
     "ego_box",
     "ego_motion_baseline",
+    "ego_motion_flow",
     "estimate_shift",
     "extrapolate_poses",
     "future_motion",
@@ -545,3 +546,49 @@ def ego_motion_baseline(
     moved = move_grid(rep, (lin.reshape(-1, 2, 2), shift.reshape(-1, 2)), mode, fill)
     box_rep = box.unsqueeze(1).expand(b, horizon, h, w).reshape(b * horizon, h, w)
     return keep_box(moved, rep, box_rep).view(b, horizon, c, h, w)
+
+
+def ego_motion_flow(
+    context: Tensor,
+    horizon: int,
+    *,
+    poses: Tensor | None = None,
+    channels: Sequence[str] | None = None,
+    cell_size: float = 1 / 3,
+    ego_mask: Tensor | None = None,
+    max_shift: int = 6,
+    subcell: bool = True,
+) -> Tensor:
+    """The backward flow of :func:`ego_motion_baseline`: ``(B, horizon, 2, H, W)`` in cells,
+    channels ``(col, row)``, the content of cell ``x`` at future step ``k`` came from
+    ``x + f_k(x)`` at step ``k − 1`` (the last context frame for ``k = 1``), the convention of the
+    occupancy-flow metrics (:mod:`ogm_lightning.metrics.functional_flow`).
+
+    With ``M_k`` the baseline's map from frame ``k``'s cells to the last context frame
+    (:func:`future_motion`, ``M_0`` the identity), ``f_k(x) = M_{k−1}^{−1}(M_k(x)) − x``; the
+    cells of the ego box, which the baseline keeps in place, have zero flow. The arguments are
+    those of :func:`ego_motion_baseline`.
+    """
+    if context.dim() != 5:
+        raise ShapeError(f"context must be (B, τ, C, H, W), got {tuple(context.shape)}")
+    b, tau, c, h, w = context.shape
+    names = _resolve_channels(c, channels)
+    if OCCUPANCY not in names:
+        raise ShapeError(f"the ego-motion baseline needs an {OCCUPANCY!r} channel, got {names}")
+    occ_index = names.index(OCCUPANCY)
+    if ego_mask is None:
+        box = ego_box(context[:, :, occ_index])
+    else:
+        box = ego_mask.to(device=context.device, dtype=torch.bool).expand(b, h, w)
+    lin, shift = future_motion(
+        context, horizon, poses=poses, cell_size=cell_size, occupancy_index=occ_index,
+        exclude=box, max_shift=max_shift, subcell=subcell,
+    )  # fmt: skip
+    eye = identity_map((b, 1), context)
+    prev = (torch.cat((eye[0], lin[:, :-1]), dim=1), torch.cat((eye[1], shift[:, :-1]), dim=1))
+    step = compose_maps(invert_map(prev), (lin, shift))  # frame k cells -> frame k-1 positions
+    flat = (step[0].reshape(-1, 2, 2), step[1].reshape(-1, 2))
+    grid = torch.zeros(1, dtype=context.dtype, device=context.device)
+    back = apply_map(flat, h, w) - apply_map(identity_map((b * horizon,), grid), h, w)
+    flow = back.view(b, horizon, 2, h, w)
+    return flow.masked_fill(box.view(b, 1, 1, h, w), 0.0)

@@ -27,6 +27,7 @@ from ogm_lightning.evaluation import (
     TestEvaluator,
     baseline_names,
     future_frames,
+    per_step_flow,
     prediction_batch,
 )
 from ogm_lightning.losses import HeadBalance
@@ -193,6 +194,9 @@ class OGMTask(L.LightningModule):
         # After ``test``: {run name: collection result} and the table built from it.
         self.test_results: dict[str, Any] = {}
         self.test_report: Any = None
+        # ... and the occupancy-flow table's (``None`` when nothing was scored).
+        self.test_flow_results: dict[str, Any] = {}
+        self.test_flow_report: Any = None
 
     # ------------------------------------------------------------------ options
     # The checked options of :attr:`opts`, read by the hooks, the evaluation and the callbacks.
@@ -418,18 +422,31 @@ class OGMTask(L.LightningModule):
         assert self.evaluator is not None
         preds, _ = self(batch[0], poses=_poses(batch))
         self.evaluator.update(
-            preds, batch[1], batch[2] if len(batch) > 2 else None, dataloader_idx, poses=_poses(batch)
+            preds,
+            batch[1],
+            batch[2] if len(batch) > 2 else None,
+            dataloader_idx,
+            poses=_poses(batch),
+            warp_flow=getattr(self.net, "warp_flow", None),
+            flow=getattr(batch, "flow", None),
+            observed=getattr(batch, "observed", None),
         )
 
     def on_test_epoch_end(self) -> None:
         assert self.evaluator is not None
         self.test_results, self.test_report, headline = self.evaluator.report(self.model_name)
+        self.test_flow_results, self.test_flow_report = self.evaluator.flow_report(self.model_name)
+        if self.test_flow_report is not None:
+            headline.update(
+                {f"occupancy_flow/{k}": v for k, v in self.test_flow_report.headline().items()}
+            )
         for key, value in headline.items():
             self.log(f"test/{key}", value, sync_dist=False)
         if self._trainer is not None:
             for key, part in (
                 ("test/table", self.test_report),
                 ("test/table_extra", self.test_report.extra),
+                ("test/table_occupancy_flow", self.test_flow_report),
             ):
                 if part is not None:
                     log_table(self.trainer, key, part.columns(), part.rows())
@@ -442,7 +459,19 @@ class OGMTask(L.LightningModule):
         indices = None
         if self._trainer is not None:
             indices = getattr(self.trainer.predict_loop, "current_batch_indices", None)
-        return prediction_batch(inputs, target, preds, self.context, indices)
+        out = prediction_batch(inputs, target, preds, self.context, indices)
+        tau, horizon = self.context, out["preds"].shape[1]
+        warp_flow = getattr(self.net, "warp_flow", None)
+        if warp_flow is not None:
+            out["flow"] = per_step_flow(warp_flow[:, tau - 1 :])
+        poses, flow, observed = (getattr(batch, k, None) for k in ("poses", "flow", "observed"))
+        if poses is not None:
+            out["poses"] = poses[:, : tau + horizon]
+        if flow is not None:
+            out["true_flow"] = flow[:, tau : tau + horizon]
+        if observed is not None:
+            out["observed"] = observed[:, tau : tau + horizon]
+        return out
 
     # ------------------------------------------------------------------ resume: random state
     def on_save_checkpoint(self, checkpoint: dict[str, Any]) -> None:

@@ -8,6 +8,15 @@ Layout::
       preds.npy         float16 (N, horizon, C, H, W): predicted probabilities of the ``channels``
       target.npy        uint8   (N, horizon, C, H, W): ground truth of the same frames
       context.npy       uint8   (N, context, C_ctx, H, W): the observed frames (optional)
+      flow.npy          float32 (N, horizon, 2, H, W): the model's per-step flow (optional, a
+                        ``warp`` model: ``ogm_lightning.evaluation.per_step_flow`` of its
+                        ``warp_flow``), the data set's ``flow`` convention
+      true_flow.npy     float32 (N, horizon, 2, H, W): the data set's true flow of the same frames
+                        (optional, a data set with ``flow``)
+      observed.npy      uint8   (N, horizon, H, W): observed codes of the same frames, 0 no
+                        object, 1 observed, 2 occluded at the context end (optional)
+      poses.npy         float32 (N, context + horizon, 3): the ego poses of the sequence, as in
+                        the batch (optional, a data set with ``poses``)
 
 Row ``i`` of every array is sequence ``i`` of the source split (the data set index), so rows are
 in data set order whatever the batch order or the number of ranks.
@@ -39,6 +48,7 @@ from ogm_lightning.data.predictions.format import (
     ARRAYS,
     FRAMES_MAX_ERROR,
     FRAMES_SCALE,
+    OPTIONAL_ARRAYS,
     PREDICTIONS_FORMAT_VERSION,
     PREDICTIONS_KIND,
     PREDS_MAX_ERROR,
@@ -60,6 +70,7 @@ __all__ = [
     "ARRAYS",
     "FRAMES_MAX_ERROR",
     "FRAMES_SCALE",
+    "OPTIONAL_ARRAYS",
     "PREDICTIONS_FORMAT_VERSION",
     "PREDICTIONS_KIND",
     "PREDS_MAX_ERROR",

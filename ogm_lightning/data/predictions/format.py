@@ -35,9 +35,30 @@ FRAMES_MAX_ERROR = 0.5 / STORAGE_SCALE
 """Largest absolute error of a target / context value in [0, 1] (0 for values read from a data
 set, which are multiples of ``1 / 254`` already)."""
 
-ARRAYS: tuple[str, ...] = ("preds", "target", "context")
-_DTYPES = {"preds": PREDS_DTYPE, "target": FRAMES_DTYPE, "context": FRAMES_DTYPE}
-_SCALES = {"preds": PREDS_SCALE, "target": float(FRAMES_SCALE), "context": float(FRAMES_SCALE)}
+OPTIONAL_ARRAYS: tuple[str, ...] = ("flow", "true_flow", "observed", "poses")
+"""Arrays a predictions directory may add (see the package docstring): the model's flow, the true
+flow and observed codes of the predicted frames, the ego poses of each sequence."""
+ARRAYS: tuple[str, ...] = ("preds", "target", "context", *OPTIONAL_ARRAYS)
+_DTYPES = {
+    "preds": PREDS_DTYPE,
+    "target": FRAMES_DTYPE,
+    "context": FRAMES_DTYPE,
+    "flow": "float32",
+    "true_flow": "float32",
+    "observed": "uint8",
+    "poses": "float32",
+}
+_SCALES = {
+    "preds": PREDS_SCALE,
+    "target": float(FRAMES_SCALE),
+    "context": float(FRAMES_SCALE),
+    "flow": 1.0,
+    "true_flow": 1.0,
+    "observed": 1.0,
+    "poses": 1.0,
+}
+OBSERVED_CODES = 2
+"""Largest ``observed`` code: 0 no object, 1 observed, 2 occluded (relative to the context end)."""
 
 
 @dataclass
@@ -70,7 +91,8 @@ class PredictionsManifest:
         context: observed frames per sequence (``τ``).
         horizon: predicted frames per sequence.
         grid_shape: ``(H, W)``.
-        arrays: ``{"preds": ArrayInfo, "target": ArrayInfo[, "context": ArrayInfo]}``.
+        arrays: ``{"preds": ArrayInfo, "target": ArrayInfo[, "context": ArrayInfo]}`` and any of
+            :data:`OPTIONAL_ARRAYS`.
         context_channels: channels of ``context`` (the model's inputs), ``None`` without it.
         source: where the sequences came from, e.g. ``{"root": "/data/x", "split": "test_long"}``.
         complete: ``True`` once every sequence was written (the writer sets it last).
@@ -94,6 +116,11 @@ class PredictionsManifest:
     def path(self) -> Path:
         return self.root / MANIFEST
 
+    @property
+    def optional(self) -> tuple[str, ...]:
+        """The :data:`OPTIONAL_ARRAYS` this directory holds."""
+        return tuple(a for a in OPTIONAL_ARRAYS if a in self.arrays)
+
     def to_json(self) -> dict[str, Any]:
         return {
             "kind": PREDICTIONS_KIND,
@@ -114,7 +141,13 @@ class PredictionsManifest:
 
 
 def _expected_shapes(
-    n: int, context: int, horizon: int, channels: Sequence[str], ctx_channels, grid
+    n: int,
+    context: int,
+    horizon: int,
+    channels: Sequence[str],
+    ctx_channels,
+    grid,
+    optional: Sequence[str] = (),
 ) -> dict[str, tuple[int, ...]]:
     shapes = {
         "preds": (n, horizon, len(channels), *grid),
@@ -122,6 +155,15 @@ def _expected_shapes(
     }
     if ctx_channels is not None:
         shapes["context"] = (n, context, len(ctx_channels), *grid)
+    every = {
+        "flow": (n, horizon, 2, *grid),
+        "true_flow": (n, horizon, 2, *grid),
+        "observed": (n, horizon, *grid),
+        "poses": (n, context + horizon, 3),
+    }
+    for name in OPTIONAL_ARRAYS:
+        if name in optional:
+            shapes[name] = every[name]
     return shapes
 
 
@@ -145,7 +187,8 @@ def _as_numpy(x: Any) -> np.ndarray:
 
 def encode(name: str, values: np.ndarray, dtype: str | None = None) -> np.ndarray:
     """Values in [0, 1] → the stored dtype of array ``name`` (``preds``: ``dtype``, float16 by
-    default; else uint8).
+    default; ``target`` / ``context``: uint8 of scale 254; the :data:`OPTIONAL_ARRAYS` as they
+    are, in their dtype).
 
     Non-finite predictions are stored as they are (drawn magenta by the viewers and counted by
     :func:`validate_predictions`); out-of-range predictions are stored unclipped, so the file shows
@@ -153,6 +196,8 @@ def encode(name: str, values: np.ndarray, dtype: str | None = None) -> np.ndarra
     """
     if name == "preds":
         return values.astype(np.dtype(dtype or PREDS_DTYPE))
+    if name in OPTIONAL_ARRAYS:
+        return values.astype(np.dtype(_DTYPES[name]))
     clipped = np.clip(np.nan_to_num(values, nan=0.0), 0.0, 1.0)
     return np.rint(clipped * FRAMES_SCALE).astype(np.uint8)
 
@@ -230,11 +275,12 @@ def load_predictions_manifest(root: str | os.PathLike) -> PredictionsManifest:
     ):
         raise DataError(f"{where}: field 'grid_shape' should be [H, W] positive ints, got {grid}")
     grid_shape = (grid[0], grid[1])
-    expected = _expected_shapes(n, context, horizon, channels, ctx_channels, grid_shape)
     arrays_raw = require_field(raw, "arrays", dict, where)
     unknown = sorted(set(arrays_raw) - set(ARRAYS))
     if unknown:
         raise DataError(f"{where}: arrays {unknown} are unknown; valid: {list(ARRAYS)}")
+    optional = [a for a in OPTIONAL_ARRAYS if a in arrays_raw]
+    expected = _expected_shapes(n, context, horizon, channels, ctx_channels, grid_shape, optional)
     arrays: dict[str, ArrayInfo] = {}
     for name, shape in expected.items():
         w = f"{where}: arrays.{name}"

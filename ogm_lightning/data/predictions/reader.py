@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from ogm_lightning.data.format import open_npy
 from ogm_lightning.data.predictions.format import (
     FRAMES_SCALE,
+    OBSERVED_CODES,
     PredictionsManifest,
     decode,
     load_predictions_manifest,
@@ -43,12 +44,16 @@ class Predictions:
         preds: float16 ``(N, horizon, C, H, W)``, probabilities (scale 1).
         target: uint8 ``(N, horizon, C, H, W)``, value = stored / 254.
         context: uint8 ``(N, context, C_ctx, H, W)`` or ``None``.
+        optional: the :data:`~.format.OPTIONAL_ARRAYS` the directory holds, by name: ``flow``
+            / ``true_flow`` float32 ``(N, horizon, 2, H, W)``, ``observed`` uint8 ``(N,
+            horizon, H, W)``, ``poses`` float32 ``(N, context + horizon, 3)``.
     """
 
     manifest: PredictionsManifest
     preds: np.ndarray
     target: np.ndarray
     context: np.ndarray | None
+    optional: dict[str, np.ndarray] = field(default_factory=dict)
 
     def __len__(self) -> int:
         return self.manifest.num_sequences
@@ -65,6 +70,8 @@ class Predictions:
         }
         if self.context is not None:
             out["context"] = decode("context", self.context[index])
+        for name, arr in self.optional.items():
+            out[name] = np.array(arr[index])
         return out
 
 
@@ -77,7 +84,10 @@ def load_predictions(root: str | os.PathLike) -> Predictions:
     """
     manifest = load_predictions_manifest(root)
     arrays = {name: _open_array(manifest, name) for name in manifest.arrays}
-    return Predictions(manifest, arrays["preds"], arrays["target"], arrays.get("context"))
+    optional = {name: arrays[name] for name in manifest.optional}
+    return Predictions(
+        manifest, arrays["preds"], arrays["target"], arrays.get("context"), optional
+    )
 
 
 def validate_predictions(
@@ -87,7 +97,8 @@ def validate_predictions(
 
     Header checks (always): manifest fields (:func:`load_predictions_manifest`) and every array's
     file, dtype and shape. With ``deep``: a scan, ``chunk`` sequences at a time, that every
-    prediction is finite and in [0, 1] and every stored target / context value is <= 254.
+    prediction is finite and in [0, 1], every stored target / context value is <= 254, the flows
+    and poses are finite and the observed codes are 0, 1 or 2.
 
     Raises:
         DataError: naming the file, the field or the first offending sequence index.
@@ -118,5 +129,17 @@ def validate_predictions(
                 raise DataError(
                     f"{preds.manifest.root / preds.manifest.arrays[name].file}: sequence {seq}: "
                     f"stored values up to {int(part.max())}, expected <= {FRAMES_SCALE}"
+                )
+        for name, arr in preds.optional.items():
+            part = np.asarray(arr[start : start + chunk])
+            if name == "observed":
+                bad, expected = part > OBSERVED_CODES, "codes 0, 1 or 2"
+            else:
+                bad, expected = ~np.isfinite(part), "finite values"
+            if bad.any():
+                seq = start + int(np.flatnonzero(bad.reshape(part.shape[0], -1).any(axis=1))[0])
+                raise DataError(
+                    f"{preds.manifest.root / preds.manifest.arrays[name].file}: sequence {seq}: "
+                    f"{int(bad.sum())} values of array {name!r} are not {expected}"
                 )
     return preds.manifest

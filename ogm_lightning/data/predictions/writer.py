@@ -18,6 +18,7 @@ from ogm_lightning.data.predictions.format import (
     _DTYPES,
     _SCALES,
     MANIFEST,
+    OPTIONAL_ARRAYS,
     PARTIAL_SUFFIX,
     PREDS_DTYPE,
     PREDS_DTYPES,
@@ -101,6 +102,8 @@ class PredictionsWriter:
         source: provenance, e.g. ``{"root": ..., "split": ...}`` (JSON-serialisable).
         extra: more JSON-serialisable metadata for the manifest.
         preds_dtype: ``"float16"`` (default) or ``"float32"`` for ``preds``.
+        optional: which :data:`~.format.OPTIONAL_ARRAYS` to store (each then required in every
+            :meth:`write`).
     """
 
     def __init__(
@@ -116,9 +119,14 @@ class PredictionsWriter:
         source: Mapping[str, Any] | None = None,
         extra: Mapping[str, Any] | None = None,
         preds_dtype: str = PREDS_DTYPE,
+        optional: Sequence[str] = (),
     ) -> None:
         self.out_dir = Path(out_dir)
         where = f"predictions {self.out_dir}"
+        bad = [a for a in optional if a not in OPTIONAL_ARRAYS]
+        if bad:
+            raise DataError(f"{where}: optional arrays {bad} are unknown; valid: {list(OPTIONAL_ARRAYS)}")
+        self.optional = tuple(a for a in OPTIONAL_ARRAYS if a in optional)
         if preds_dtype not in PREDS_DTYPES:
             raise DataError(f"{where}: preds_dtype must be one of {list(PREDS_DTYPES)}, got {preds_dtype!r}")
         self._dtypes = {**_DTYPES, "preds": preds_dtype}
@@ -151,6 +159,7 @@ class PredictionsWriter:
             self.channels,
             self.context_channels,
             self.grid_shape,
+            self.optional,
         )
 
     def create(self) -> None:
@@ -190,6 +199,7 @@ class PredictionsWriter:
         preds: Any,
         target: Any,
         context: Any | None = None,
+        **optional: Any,
     ) -> int:
         """Store one batch at the rows ``indices`` (data set indices); returns rows written.
 
@@ -199,6 +209,9 @@ class PredictionsWriter:
             target: ``(B, horizon, C, H, W)`` ground truth in [0, 1].
             context: ``(B, context, C_ctx, H, W)`` observed frames in [0, 1]; needed when the
                 writer was built with ``context_channels``, ignored otherwise.
+            optional: the arrays of the writer's ``optional`` (``flow=``, ``true_flow=``,
+                ``observed=``, ``poses=``, shapes as :class:`~.reader.Predictions`), each needed
+                when the writer stores it, ignored otherwise.
 
         Indices already written by this process (sampler padding) are skipped.
         """
@@ -213,13 +226,20 @@ class PredictionsWriter:
                     f"stores the context frames {list(self.context_channels or ())}"
                 )
             batch["context"] = context
+        for name in self.optional:
+            if optional.get(name) is None:
+                raise DataError(
+                    f"predictions {self.out_dir}: the batch has no {name!r} but the writer "
+                    f"stores it (its first batch had one)"
+                )
+            batch[name] = optional[name]
         values = {k: _as_numpy(v) for k, v in batch.items()}
         for name, v in values.items():
             want = (len(idx), *self._arrays[name].shape[1:])
             if tuple(v.shape) != want:
                 raise DataError(
                     f"predictions {self.out_dir}: batch {name!r} has shape {tuple(v.shape)}, "
-                    f"expected {want} (B, frames, channels, H, W) for {len(idx)} indices"
+                    f"expected {want} for {len(idx)} indices"
                 )
         bad = idx[(idx < 0) | (idx >= self.num_sequences)]
         if bad.size:
