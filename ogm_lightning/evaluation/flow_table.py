@@ -66,7 +66,9 @@ def _zero_flow(context: Tensor, horizon: int, **_: Any) -> Tensor:
 _EGO_FLOW_OPTIONS = ("channels", "cell_size", "ego_mask")
 
 
-def _ego_flow(context: Tensor, horizon: int, *, poses: Tensor | None = None, **options: Any) -> Tensor:
+def _ego_flow(
+    context: Tensor, horizon: int, *, poses: Tensor | None = None, **options: Any
+) -> Tensor:
     kept = {k: options[k] for k in _EGO_FLOW_OPTIONS if options.get(k) is not None}
     if "ego_mask" in kept:
         kept["ego_mask"] = kept["ego_mask"].to(device=context.device, dtype=torch.bool)

@@ -214,7 +214,7 @@ def score_flow_table(
         if preds.context is not None:
             ctx = torch.from_numpy(decode("context", preds.context[rows]))
         context = ctx[:, :, [ctx_channels.index(c) for c in shown]] if scored else None
-        opt = {k: torch.from_numpy(np.asarray(stored[k][rows])) for k in stored}
+        opt = {k: torch.from_numpy(np.array(stored[k][rows])) for k in stored}
         flow = None
         if evaluator.flow is not None and (extra is not None or not has_eval):
             last = _last_context(source, rows, m, ctx, ctx_channels)
