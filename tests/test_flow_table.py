@@ -109,6 +109,7 @@ def _evaluator(**kw):
     from ogm_lightning.evaluation import EvalSpec, TestEvaluator
 
     spec = EvalSpec(["occupancy"], metrics=["mse"], horizons=[2, 4])
+    kw = {"flow_table": True, **kw}
     return TestEvaluator(spec, context=3, baselines=["persistence", "ego_motion"], **kw)
 
 
@@ -122,6 +123,9 @@ def test_flow_table_rows_and_a_backbone_without_a_flow() -> None:
     assert "flow_epe" not in got["model"] and "flow_grounded_auc" not in got["model"]
     assert {"occupancy_auc", "pooled_soft_iou", "occupancy_auc_observed"} <= got["model"]
     assert {"flow_epe", "flow_grounded_auc"} <= got["persistence"] == got["ego_motion"]
+    lines = table.to_csv().splitlines()  # the model's flow cells are NaN (n 0), the rest filled
+    model_line = next(line for line in lines if line.startswith("model,")).split(",")
+    assert model_line[-3:] == ["nan", "nan", "0"] and float(model_line[3]) > 0
     # with the warp's flow the model has every metric
     ev = _evaluator()
     ev.update(preds, target, warp_flow=warp, flow=flow, observed=observed)

@@ -68,7 +68,7 @@ class TestEvaluator:
         device: where the metric states live (default: the CPU).
         flow_table: also score the occupancy-flow table (:mod:`.flow_table`) of the model,
             Persistence and the ego-motion baseline, when the predicted channels hold the
-            occupancy channel or the object classes.
+            occupancy channel or the object classes (``test`` and ``score`` do).
         collection_options: more options of :meth:`EvalSpec.collection` (e.g.
             ``sync_on_compute=False`` for one rank's own evaluation).
     """
@@ -85,7 +85,7 @@ class TestEvaluator:
         baseline_channels: Sequence[str] | None = None,
         clamp: bool = True,
         device: torch.device | str | None = None,
-        flow_table: bool = True,
+        flow_table: bool = False,
         **collection_options: Any,
     ) -> None:
         horizons = sorted(int(h) for h in spec.horizons)

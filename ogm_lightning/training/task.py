@@ -416,6 +416,7 @@ class OGMTask(L.LightningModule):
             baselines=self.evaluation_baselines() if self.test_baseline else [],
             clamp=self.clamp_predictions,
             device=self.device,
+            flow_table=True,
         )
 
     def test_step(self, batch: tuple[Tensor, ...], batch_idx: int, dataloader_idx: int = 0) -> None:
