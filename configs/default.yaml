@@ -2,7 +2,9 @@
 # It moves the last observed frame once per horizon by the ego's motion (from the data set's ego
 # poses) plus a learned per-cell object flow, with nearest-cell resampling, and adds a bounded
 # correction (model.output: warp; untrained it is the ego-motion baseline; docs/output_modes.md,
-# docs/results/default_warp.md). The study presets (experiment/study_gpu*) set output: direct.
+# docs/results/default_warp.md). lr 3e-4: at 3e-3 training moved the model away from the baseline it
+# starts at and never came back (docs/results/default_warp.md). The study presets
+# (experiment/study_gpu*) set output: direct.
 # Loaded automatically by `python -m ogm_lightning fit|validate|test|predict`, followed by
 # backbone/predrnnpp_cpu.yaml (the network: model.backbone) and trainer/callbacks.yaml (the one home
 # of the callbacks list); any --config or --key value given on the command line overrides them. GPU preset: experiment/study_gpu. How configs compose:
@@ -34,7 +36,7 @@ model:
   output: warp
   output_bound: gated
   output_resample: nearest
-  lr: 0.003
+  lr: 0.0003
   lr_decay: 0.977
   loss_frames: all
 data:
