@@ -59,6 +59,7 @@ _EXPORTS: dict[str, str] = {
     "OGMTask": "ogm_lightning.training.task",
     "BackboneFactory": "ogm_lightning.models",
     "HeadConfig": "ogm_lightning.training.head_config",
+    "Heads": "ogm_lightning.training.head_config",
     # errors
     "OGMError": "ogm_lightning.errors",
     "ConfigError": "ogm_lightning.errors",

@@ -10,7 +10,7 @@ import torch
 from ogm_lightning.errors import ConfigError
 from ogm_lightning.losses.weighting import change_weights, persistence_frames
 from ogm_lightning.models import PredRNNpp
-from ogm_lightning.training.head_config import HeadConfig, check_heads
+from ogm_lightning.training.head_config import HeadConfig, Heads
 from ogm_lightning.training.task import OGMTask
 
 
@@ -48,4 +48,4 @@ def test_change_weight_needs_a_per_pixel_loss_and_a_non_negative_gain():
     with pytest.raises(ConfigError, match="change_weight weights each cell"):
         HeadConfig(change_weight=1.0, loss={"name": "ssim", "window_size": 7}).build_loss()
     with pytest.raises(ConfigError, match="change_weight must be >= 0"):
-        check_heads([HeadConfig(change_weight=-1.0)])
+        Heads([HeadConfig(change_weight=-1.0)])

@@ -69,7 +69,7 @@ def test_fit_then_test_then_predict(tiny_dataset: Path, tmp_path: Path) -> None:
     from ogm_lightning import OGMTask
 
     task = OGMTask.load_from_checkpoint(rd / "checkpoints" / "last.ckpt", map_location="cpu")
-    assert task.net.num_hidden == [4] and task.head_cfgs[0].channels == ["occupancy"]
+    assert task.net.num_hidden == [4] and task.heads[0].channels == ["occupancy"]
     test_dir = tmp_path / "test"
     p = run_cli(
         "test",
@@ -169,9 +169,10 @@ def test_help_lists_every_subcommand_once(tmp_path: Path) -> None:
 def test_config_names_resolve_relative_to_the_shipped_configs(tmp_path: Path, monkeypatch) -> None:
     import yaml
 
-    from ogm_lightning.cli.config_files import expand_heads, prepare_args
+    from ogm_lightning.cli.config_files import prepare_args
     from ogm_lightning.errors import ConfigError
     from ogm_lightning.resources import resolve_config, shipped_configs_dir
+    from ogm_lightning.training.head_config import HeadConfig, Heads
 
     monkeypatch.chdir(tmp_path)  # names do not depend on the working directory
     root = shipped_configs_dir()
@@ -188,14 +189,18 @@ def test_config_names_resolve_relative_to_the_shipped_configs(tmp_path: Path, mo
         f"--config={root / 'experiment' / 'study_gpu.yaml'}",
         f"-c={root / 'trainer' / 'csv.yaml'}",
     ]
+    # only --config values are rewritten; --model.heads reaches jsonargparse as given
+    assert prepare_args(["--model.heads", "separate"]) == ["--model.heads", "separate"]
     # head presets: the list of configs/heads/<name>.yaml, read here independently
     separate = yaml.safe_load((root / "heads" / "separate.yaml").read_text())["model"]["heads"]
-    assert expand_heads("separate") == separate
-    assert prepare_args(["--model.heads", "separate"]) == [f"--model.heads={json.dumps(separate)}"]
+    assert Heads("separate") == Heads([HeadConfig(**h) for h in separate])
+    assert Heads({"preset": "separate"}).to_config() == Heads(separate).to_config()
     ssim = yaml.safe_load((root / "loss" / "ssim.yaml").read_text())
     assert ssim == {"name": "ssim", "window_size": 9, "padding": "zeros", "form": "torchgeometry"}
-    assert expand_heads({"preset": "occupancy", "loss": "loss/ssim", "weight": 2.0}) == [
+    got = Heads({"preset": "occupancy", "loss": "loss/ssim", "weight": 2.0})
+    assert got.to_config() == [
         {
+            **HeadConfig().__dict__,
             "name": "occupancy",
             "channels": ["occupancy"],
             "activation": "identity",
@@ -204,7 +209,11 @@ def test_config_names_resolve_relative_to_the_shipped_configs(tmp_path: Path, mo
         }
     ]
     with pytest.raises(ConfigError, match="not found"):
-        expand_heads("no_such_preset")
+        Heads("no_such_preset")
+    with pytest.raises(ConfigError, match=r"model.heads\[0\]: unknown head fields \['colour'\]"):
+        Heads([{"name": "occupancy", "colour": "red"}])
+    with pytest.raises(ConfigError, match="needs a preset key"):
+        Heads({"name": "occupancy"})
 
 
 # --- a newcomer's first run ---------------------------------------------------------------------------

@@ -40,6 +40,7 @@ OTHERS = (
     "MODELS",
     "ScheduledSampling",
     "OGMTask",
+    "Heads",
     "OGMDataModule",
     "SequenceBatch",
     "OGMError",

@@ -88,7 +88,7 @@ def test_every_config_the_readme_names_exists() -> None:
 
 
 def test_every_head_preset_the_readme_names_exists() -> None:
-    from ogm_lightning.cli.config_files import head_preset
+    from ogm_lightning.training.head_config import head_preset
 
     presets = set(re.findall(r"--model\.heads (\w+)", README))
     presets |= set(re.findall(r"\{preset: (\w+)", README))

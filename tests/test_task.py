@@ -13,7 +13,7 @@ from helpers import assert_float_close
 from ogm_lightning.errors import ConfigError, DataError
 from ogm_lightning.losses import class_balanced_weights
 from ogm_lightning.models import PredRNNpp
-from ogm_lightning.training.head_config import HeadConfig, head_balances
+from ogm_lightning.training.head_config import HeadConfig
 from ogm_lightning.training.task import OGMTask
 
 TINY = functools.partial(PredRNNpp, num_hidden=[4], filter_size=3, patch_size=4)
@@ -71,7 +71,7 @@ def test_class_balance_weights_semantic_channels_and_occupancy() -> None:
         HeadConfig(name="sem", channels=["vehicle", "pedestrian"], loss="l1", class_balance=0.99),
     ]
     task = _task(heads)
-    task._balance = head_balances(task.head_cfgs, _manifest(counts))
+    task._balance = task.heads.balances(_manifest(counts))
     preds, target = torch.rand(1, 4, 3, 4, 4), torch.rand(1, 4, 3, 4, 4)
     target[:, :, 0] = (target[:, :, 0] > 0.5).float()
     _, parts = task.compute_loss(preds, preds, target)
@@ -93,9 +93,9 @@ def test_class_balance_errors() -> None:
         _task([HeadConfig(class_balance=1.0)])
     task = _task([HeadConfig(), HeadConfig(name="sem", channels=["cyclist"], class_balance=0.9)])
     with pytest.raises(DataError, match="needs class_counts.train for \\['cyclist'\\]"):
-        head_balances(task.head_cfgs, _manifest({"vehicle": {"cells": 3}}))
+        task.heads.balances(_manifest({"vehicle": {"cells": 3}}))
     with pytest.raises(DataError, match="lacks"):
-        head_balances(task.head_cfgs, SimpleNamespace(class_counts={}, path="m.json"))
+        task.heads.balances(SimpleNamespace(class_counts={}, path="m.json"))
 
 
 def test_head_config_errors() -> None:

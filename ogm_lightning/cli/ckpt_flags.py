@@ -59,6 +59,10 @@ def _plain(value: Any) -> Any:
 
     from jsonargparse import Namespace
 
+    from ogm_lightning.training.head_config import Heads
+
+    if isinstance(value, Heads):
+        value = value.to_config()
     if isinstance(value, Namespace):
         value = value.as_dict()
     if dataclasses.is_dataclass(value) and not isinstance(value, type):

@@ -8,6 +8,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from jsonargparse.typing import register_type
 from lightning.pytorch.callbacks import ModelCheckpoint
 from lightning.pytorch.cli import LightningArgumentParser, LightningCLI
 
@@ -20,25 +21,18 @@ from ogm_lightning.cli.ckpt_flags import (
 )
 from ogm_lightning.cli.config_files import SUBCOMMANDS, default_config_files, prepare_args
 from ogm_lightning.data.datamodule import OGMDataModule
+from ogm_lightning.training.head_config import Heads
 from ogm_lightning.training.task import OGMTask
 
 
-def _heads_to_channels(heads: Any) -> list[str]:
-    """Link target: the heads' channels in order (heads arrive as dataclasses or Namespaces)."""
-    from ogm_lightning.training.head_config import default_heads
+def _heads_to_channels(heads: Heads | None) -> list[str]:
+    """Link target: the heads' channels in order (``data.target_channels``)."""
+    return Heads(heads).channels
 
-    heads = heads if heads is not None else default_heads()
-    out: list[str] = []
-    for h in heads:
-        # jsonargparse hands dataclass values over as Namespace(class_path=…, init_args=…)
-        if isinstance(h, dict):
-            h = h.get("init_args") or h
-            chans = h.get("channels")
-        else:
-            h = getattr(h, "init_args", None) or h
-            chans = getattr(h, "channels", None)
-        out.extend(list(chans or []))
-    return out
+
+# ``model.heads`` parses through :class:`Heads` (a preset name, ``{preset: ...}`` or a list) and
+# prints, saves and links as the resolved list of heads.
+register_type(Heads, serializer=Heads.to_config, deserializer=Heads)
 
 
 class OGMCLI(LightningCLI):

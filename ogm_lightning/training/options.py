@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
+from typing import Any
 
 from ogm_lightning.errors import ConfigError
 from ogm_lightning.evaluation import DEFAULT_AP_THRESHOLDS, DEFAULT_HORIZONS
@@ -50,3 +52,19 @@ class TaskOptions:
         if not self.metrics:
             raise ConfigError("model.metrics must name at least one metric (or be null: all)")
         self.clamp_predictions = bool(self.clamp_predictions)
+
+
+def as_dataclass(cls: type, value: Any) -> Any:
+    """``value`` as an instance of the dataclass ``cls`` when it is a mapping (checkpoints written
+    by the CLI hold configs as plain mappings), else unchanged.
+
+    Raises:
+        ConfigError: the mapping has fields ``cls`` does not take, naming them.
+    """
+    if isinstance(value, dict):
+        fields = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(value) - fields)
+        if unknown:
+            raise ConfigError(f"{cls.__name__}: unknown fields {unknown}; valid: {sorted(fields)}")
+        return cls(**value)
+    return value

@@ -40,18 +40,10 @@ from ogm_lightning.models.factory import (
 )
 from ogm_lightning.training import rng_state
 from ogm_lightning.training.divergence import DivergenceGuard
-from ogm_lightning.training.head_config import (
-    HeadConfig,
-    as_dataclass,
-    check_heads,
-    default_heads,
-    head_balances,
-    head_channels,
-    head_slices,
-)
+from ogm_lightning.training.head_config import Heads
 from ogm_lightning.training.loggers import log_table
 from ogm_lightning.training.nonfinite import NonFiniteGuard
-from ogm_lightning.training.options import TaskOptions
+from ogm_lightning.training.options import TaskOptions, as_dataclass
 
 __all__ = ["OGMTask"]
 
@@ -71,7 +63,10 @@ class OGMTask(L.LightningModule):
             such as ``"simvp"`` and that mapping also work from Python). The task calls it with
             the keywords it owns: channels, heads, feedback, output mode and context
             (docs/backbones.md).
-        heads: output heads with their channels, activations and losses.
+        heads: output heads with their channels, activations and losses, a
+            :class:`~ogm_lightning.training.head_config.Heads` or anything it takes (a preset
+            name such as ``separate``, ``{preset: occupancy, loss: l2}``, a list of heads;
+            ``None``: one occupancy head with L1); a config prints the resolved list.
         input_channels: channels the model reads (linked from the data module).
         context: observed frames (linked). horizon: future frames in training (linked).
         loss_frames: ``all`` scores every output frame 1 … T − 1 as the study does; ``future``
@@ -107,7 +102,7 @@ class OGMTask(L.LightningModule):
     def __init__(
         self,
         backbone: BackboneFactory,
-        heads: list[HeadConfig] | None = None,
+        heads: Heads | None = None,
         input_channels: list[str] | None = None,
         context: int = 5,
         horizon: int = 5,
@@ -144,14 +139,15 @@ class OGMTask(L.LightningModule):
             clamp_predictions=clamp_predictions,
         )
         factory = factory_from_config(backbone)
-        # Checkpoints written by the CLI hold these as plain mappings: accept both forms.
-        self.head_cfgs = [as_dataclass(HeadConfig, h) for h in heads] if heads else default_heads()
-        check_heads(self.head_cfgs)
+        self.heads = Heads(heads)
         self.input_channels = list(input_channels or ["occupancy"])
         channel_indices(self.input_channels)
         self.sampling = as_dataclass(ScheduledSampling, sampling) or ScheduledSampling()
-        self.target_channels = head_channels(self.head_cfgs)
+        self.target_channels = self.heads.channels
         self.save_hyperparameters()
+        # the resolved list as plain mappings: a checkpoint rebuilds the same heads without the
+        # preset files
+        self.hparams["heads"] = self.heads.to_config()
         if not isinstance(self.hparams.get("backbone"), dict):
             # a class or partial from Python: saved as {class_path, init_args}, the form the CLI
             # saves and load_from_checkpoint rebuilds from (None: a callable of another kind,
@@ -162,7 +158,7 @@ class OGMTask(L.LightningModule):
             factory,
             self.input_channels,
             self.target_channels,
-            [h.spec() for h in self.head_cfgs],
+            self.heads.specs(),
             context=context,
             output=output,
             output_bound=output_bound,
@@ -173,16 +169,14 @@ class OGMTask(L.LightningModule):
         self.future_poses = future_poses
         #: the model's row name in the test tables (its registry key or class name)
         self.model_name = model_name(self.net)
-        self.losses = nn.ModuleList(
-            h.build_loss(f"model.heads[{i}] ({h.name})") for i, h in enumerate(self.head_cfgs)
-        )
-        self.head_slices = head_slices(self.head_cfgs)
-        names = [h.name for h in self.head_cfgs]
+        self.losses = nn.ModuleList(self.heads.build_losses())
+        self.head_slices = self.heads.slices
+        names = self.heads.names
         self.guard = NonFiniteGuard(on_nonfinite, names, self.head_slices, list(self.losses))
         self.on_nonfinite = on_nonfinite
         self.divergence = DivergenceGuard(divergence_factor, output_band)
         # Filled from the data set's class counts in setup() when class balance is asked for.
-        self._balance: list[HeadBalance | None] = [None] * len(self.head_cfgs)
+        self._balance: list[HeadBalance | None] = [None] * len(self.heads)
         self.val_loss = LossMean(names)
         self.val_mse = StepMSE(horizon)
         # val/skill_<metric>: the model against the strongest baseline on the same batches
@@ -261,7 +255,7 @@ class OGMTask(L.LightningModule):
             mode = getattr(getattr(self.net, "heads", None), "mode", None)
             if mode is not None:  # the warp turns poses (metres) into cells at the data's scale
                 mode.cell_size = float(manifest.cell_size)
-        self._balance = head_balances(self.head_cfgs, manifest)
+        self._balance = self.heads.balances(manifest)
 
     # ------------------------------------------------------------------ rollout and loss
     def forward(
@@ -287,7 +281,7 @@ class OGMTask(L.LightningModule):
         first = 0 if self.loss_frames == "all" else self.context - 1
         total = preds.new_zeros(())
         parts: dict[str, Tensor] = {}
-        for i, (h, sl, loss_fn) in enumerate(zip(self.head_cfgs, self.head_slices, self.losses)):
+        for i, (h, sl, loss_fn) in enumerate(zip(self.heads, self.head_slices, self.losses)):
             p = (logits if loss_fn.takes_logits else preds)[:, first:, sl]
             t = target[:, first:, sl]
             balance = self._balance[i]
