@@ -24,6 +24,15 @@ CHANNELS: tuple[str, ...] = (
 SEMANTIC_CLASSES: tuple[str, ...] = CHANNELS[1:]
 """The six one-hot semantic classes."""
 
+DYNAMIC_CLASSES: tuple[str, ...] = ("vehicle", "pedestrian", "cyclist")
+"""The road users, in the canonical order: the semantic channels whose connected components are
+the ground-truth objects of the object metrics, and the evaluation-only channels a data module
+serves by default."""
+
+OCCUPIED_CLASSES: tuple[str, ...] = (*DYNAMIC_CLASSES, "static")
+"""The semantic classes of an occupied cell (the occupancy prior shares ``P(occupied)`` among
+them)."""
+
 OCCUPANCY = "occupancy"
 STORAGE_SCALE = 254
 STORAGE_DTYPE = "uint8"

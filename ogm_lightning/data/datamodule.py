@@ -14,7 +14,12 @@ import torch.distributed as dist
 from lightning.pytorch.overrides.distributed import UnrepeatedDistributedSampler
 from torch.utils.data import DataLoader, Dataset, DistributedSampler, RandomSampler, default_collate
 
-from ogm_lightning.channels import SEMANTIC_CLASSES, STORAGE_SCALE, channel_indices
+from ogm_lightning.channels import (
+    DYNAMIC_CLASSES,
+    SEMANTIC_CLASSES,
+    STORAGE_SCALE,
+    channel_indices,
+)
 from ogm_lightning.data.format import Manifest, observed_codes, open_array, open_split
 from ogm_lightning.data.generate import SyntheticConfig, generate_dataset
 from ogm_lightning.data.geometry import relative_pose
@@ -29,11 +34,6 @@ def default_cache_dir() -> Path:
         return Path(env).expanduser()
     base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
     return Path(base) / "ogm_lightning"
-
-
-EVAL_CHANNELS_AUTO: tuple[str, ...] = ("vehicle", "pedestrian", "cyclist")
-"""Default evaluation-only channels (the dynamic classes whose components object recall counts),
-served in test batches when the data set has semantic labels."""
 
 
 BATCH_ARRAYS: tuple[str, ...] = ("poses", "flow", "observed")
@@ -374,7 +374,7 @@ class OGMDataModule(L.LightningDataModule):
         m = self.manifest
         if m is None or not m.semantic_available:
             return []
-        return [c for c in EVAL_CHANNELS_AUTO if c in m.channels]
+        return [c for c in DYNAMIC_CLASSES if c in m.channels]
 
     @property
     def arrays_in_use(self) -> list[str]:

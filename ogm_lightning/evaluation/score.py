@@ -24,14 +24,13 @@ from typing import Any
 import numpy as np
 import torch
 
-from ogm_lightning.channels import STORAGE_SCALE
+from ogm_lightning.channels import DYNAMIC_CLASSES, STORAGE_SCALE
 from ogm_lightning.data.format import Manifest, load_manifest, open_split
 from ogm_lightning.data.predictions import Predictions, decode, load_predictions
 from ogm_lightning.errors import ConfigError, DataError
 from ogm_lightning.evaluation.baselines import baseline_names
 from ogm_lightning.evaluation.evaluator import TestEvaluator
 from ogm_lightning.evaluation.spec import DEFAULT_AP_THRESHOLDS, DEFAULT_HORIZONS, EvalSpec
-from ogm_lightning.metrics.objects import DYNAMIC_CLASSES
 from ogm_lightning.metrics.registry import check_metric_names, metric_names
 
 __all__ = ["score_predictions"]

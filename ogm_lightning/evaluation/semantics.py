@@ -8,8 +8,9 @@ from collections.abc import Sequence
 import torch
 from torch import Tensor
 
+from ogm_lightning.channels import DYNAMIC_CLASSES
 from ogm_lightning.errors import DataError
-from ogm_lightning.metrics.objects import DYNAMIC_CLASSES, OCCUPIED_CLASS
+from ogm_lightning.metrics.objects import OCCUPIED_CLASS
 
 __all__ = ["Places", "semantic_source", "semantic_truth"]
 

@@ -19,8 +19,13 @@ from ogm_lightning.errors import ConfigError, ShapeError
 REDUCTIONS: tuple[str, ...] = ("mean", "none")
 
 
-def check_pair(pred: torch.Tensor, target: torch.Tensor, loss: str) -> tuple[int, ...]:
-    """Validate a ``(B, T, C, H, W)`` prediction/target pair and return the shape."""
+def checked_shape(pred: torch.Tensor, target: torch.Tensor, loss: str) -> tuple[int, ...]:
+    """The shape ``(B, T, C, H, W)`` of a checked prediction/target pair.
+
+    Raises:
+        ShapeError: naming the loss and the tensor: not a floating tensor, not 5-D, shapes that
+            differ, or a NaN/inf value.
+    """
     for label, t in (("pred", pred), ("target", target)):
         if not isinstance(t, torch.Tensor):
             raise ShapeError(

@@ -19,8 +19,8 @@ from ._base import GridLoss
 from ._validation import (
     bool_option,
     cell_weight,
-    check_pair,
     check_reduction,
+    checked_shape,
     real_option,
     reduce_cells,
 )
@@ -42,7 +42,7 @@ __all__ = [
 def _prepare(
     pred: torch.Tensor, target: torch.Tensor, weight, reduction: str, loss: str
 ) -> torch.Tensor | None:
-    shape = check_pair(pred, target, loss)
+    shape = checked_shape(pred, target, loss)
     check_reduction(reduction, loss)
     return cell_weight(weight, shape, loss)
 

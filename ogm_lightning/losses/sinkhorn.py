@@ -82,8 +82,8 @@ from ogm_lightning.errors import ConfigError, ShapeError
 
 from ._base import GridLoss
 from ._validation import (
-    check_pair,
     check_reduction,
+    checked_shape,
     choice_option,
     frame_weight,
     real_option,
@@ -222,7 +222,7 @@ def sinkhorn_loss(
             (cell-index positions, ``blur`` in cells, square grids only; values ``N**2`` times
             the unit reading at blur ``blur / N``).
     """
-    shape = check_pair(pred, target, "sinkhorn")
+    shape = checked_shape(pred, target, "sinkhorn")
     blur, scaling, backend, empty = _check_sinkhorn_options(
         blur, scaling, backend, empty, "sinkhorn"
     )
@@ -255,7 +255,7 @@ def sinkhorn_l1_loss(
     Options as :func:`sinkhorn_loss` (``coordinates`` included); ``l1_weight >= 0`` (1 by default). ``weight`` is per
     channel / frame and multiplies both terms. Returns a scalar (``"mean"``) or ``(B, T, C)``.
     """
-    shape = check_pair(pred, target, "sinkhorn_l1")
+    shape = checked_shape(pred, target, "sinkhorn_l1")
     blur, scaling, backend, empty = _check_sinkhorn_options(
         blur, scaling, backend, empty, "sinkhorn_l1"
     )

@@ -39,8 +39,8 @@ from ogm_lightning.errors import ConfigError
 from ._base import GridLoss
 from ._validation import (
     bool_option,
-    check_pair,
     check_reduction,
+    checked_shape,
     choice_option,
     frame_weight,
     real_option,
@@ -294,7 +294,7 @@ def ssim_loss(
 
     Returns float32 (float64 for float64 inputs) whatever the autocast state.
     """
-    B, T, C, H, W = check_pair(pred, target, "ssim")
+    B, T, C, H, W = checked_shape(pred, target, "ssim")
     check_window_size(window_size, height=H, width=W)
     padding = choice_option(padding, "padding", "ssim", SSIM_PADDINGS)
     form = choice_option(_DEFAULT_FORM[padding] if form is None else form, "form", "ssim", SSIM_FORMS)

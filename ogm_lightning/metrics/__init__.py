@@ -57,7 +57,6 @@ from ogm_lightning.metrics.grid_metrics import (
 )
 from ogm_lightning.metrics.object_precision import ObjectPrecision
 from ogm_lightning.metrics.objects import (
-    DYNAMIC_CLASSES,
     OCCUPIED_CLASS,
     ObjectRecall,
 )
@@ -83,7 +82,6 @@ from ogm_lightning.metrics.soft_iou import SoftIoU
 
 __all__ = [
     "DEFAULT_THRESHOLDS",
-    "DYNAMIC_CLASSES",
     "FLOW_INPUTS",
     "METRICS",
     "METRIC_TABLES",

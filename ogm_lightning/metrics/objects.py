@@ -24,7 +24,7 @@ from typing import Any
 import torch
 from torch import Tensor
 
-from ogm_lightning.channels import OCCUPANCY_THRESHOLDS
+from ogm_lightning.channels import DYNAMIC_CLASSES, OCCUPANCY_THRESHOLDS, OCCUPIED_CLASSES
 from ogm_lightning.errors import ConfigError, ShapeError
 from ogm_lightning.metrics._checks import check_pair, check_thresholds, sequences_and_grids
 from ogm_lightning.metrics._stats import StatKernel
@@ -37,9 +37,6 @@ from ogm_lightning.metrics.functional_objects import (
 from ogm_lightning.metrics.grid_metrics import SequenceStatMetric, mean_std
 
 _F64 = torch.float64
-
-DYNAMIC_CLASSES: tuple[str, ...] = ("vehicle", "pedestrian", "cyclist")
-"""Semantic channels whose components are the ground-truth objects (in the canonical order)."""
 
 OCCUPIED_CLASS = "occupied"
 """Class name used when a data set has no semantics: objects of the occupied category."""
@@ -274,7 +271,7 @@ class ObjectRecall(SequenceStatMetric):
         super().__init__(ddof=ddof, validate_args=validate_args, **kwargs)
         name = type(self).__name__
         classes = (classes,) if isinstance(classes, str) else tuple(classes)
-        valid = (*DYNAMIC_CLASSES, "static", OCCUPIED_CLASS)
+        valid = (*OCCUPIED_CLASSES, OCCUPIED_CLASS)
         if not classes or len(set(classes)) != len(classes) or any(c not in valid for c in classes):
             raise ConfigError(
                 f"{name}: classes must be distinct names from {list(valid)}; got {list(classes)}"

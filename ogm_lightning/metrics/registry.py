@@ -20,7 +20,7 @@ from typing import Any
 from torch import Tensor
 from torchmetrics import Metric
 
-from ogm_lightning.channels import OCCUPANCY
+from ogm_lightning.channels import DYNAMIC_CLASSES, OCCUPANCY
 from ogm_lightning.errors import ConfigError, unknown_name
 from ogm_lightning.metrics import functional as MF
 from ogm_lightning.metrics._checks import PUBLIC_CODE_THRESHOLDS
@@ -51,7 +51,6 @@ from ogm_lightning.metrics.objects import (
     DEFAULT_MIN_FRACTION,
     DEFAULT_SIZE_EDGES,
     DEFAULT_TOLERANCE,
-    DYNAMIC_CLASSES,
     ObjectRecall,
     ObjectRecallStats,
     object_options,

@@ -40,7 +40,7 @@ from typing import NamedTuple
 import torch
 from torch import Tensor, nn
 
-from ogm_lightning.channels import OCCUPANCY
+from ogm_lightning.channels import OCCUPANCY, OCCUPIED_CLASSES
 from ogm_lightning.errors import ConfigError, unknown_name
 from ogm_lightning.models.ego_motion import (
     RESAMPLING_MODES,
@@ -69,8 +69,6 @@ __all__ = [
 OUTPUT_MODES = ("direct", "residual", "warp")
 """Valid values of ``model.output``."""
 
-OCCUPIED_CLASSES = ("vehicle", "pedestrian", "cyclist", "static")
-"""Semantic classes of an occupied cell; the occupancy prior shares ``P(occupied)`` among them."""
 
 _EPS = 1e-3  # floor of an anchor probability before a log (logit / log-probability anchors)
 
