@@ -26,7 +26,7 @@ from ogm_lightning.metrics._checks import (
     check_thresholds,
 )
 from ogm_lightning.metrics._stats import StatKernel
-from ogm_lightning.metrics.grid_metrics import mean_std
+from ogm_lightning.metrics.grid_metrics import finite_moments, mean_std
 from ogm_lightning.metrics.registry import (
     METRICS,
     KernelOptions,
@@ -267,11 +267,10 @@ class OGMMetricCollection(Metric):
                     values = kernel.reduce_groups(per_seq)  # (B, slots, G)
                 else:
                     values = kernel.slot_values(p, y, self._slots)[..., None]  # (B, slots, 1)
-                ok = torch.isfinite(values)
-                v = torch.where(ok, values, torch.zeros_like(values))
-                getattr(self, f"{m}_seq_sum")[j] += v.sum(dim=0)
-                getattr(self, f"{m}_seq_sumsq")[j] += (v * v).sum(dim=0)
-                getattr(self, f"{m}_seq_count")[j] += ok.sum(dim=0)
+                total, total_sq, count = finite_moments(values)
+                getattr(self, f"{m}_seq_sum")[j] += total
+                getattr(self, f"{m}_seq_sumsq")[j] += total_sq
+                getattr(self, f"{m}_seq_count")[j] += count
         if self.keeps_grids:
             self.kept_preds.append(preds[:, :need])
             self.kept_target.append(target[:, :need])

@@ -61,6 +61,18 @@ def mean_std(total: Tensor, total_sq: Tensor, count: Tensor, ddof: int) -> tuple
     return mean, std
 
 
+def finite_moments(values: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+    """Sum, sum of squares and count over dimension 0 of the finite entries of ``values``
+    ``(N, ...)``, each of shape ``(...)``: the per-sequence accumulation of :func:`mean_std`.
+
+    NaN or inf entries (a value undefined for that sequence, e.g. AP without positives) are left
+    out of all three.
+    """
+    ok = torch.isfinite(values)
+    v = torch.where(ok, values, torch.zeros_like(values))
+    return v.sum(dim=0), (v * v).sum(dim=0), ok.sum(dim=0)
+
+
 class SequenceStatMetric(Metric):
     """Base class: a :class:`~ogm_lightning.metrics._stats.StatKernel` pooled and per sequence.
 
@@ -90,11 +102,10 @@ class SequenceStatMetric(Metric):
     def _add_sequence_values(self, values: Tensor) -> None:
         # Undefined per-sequence values (AP of a sequence without positives) are NaN: leave them
         # out of the mean and std, and count only the others.
-        ok = torch.isfinite(values)
-        v = torch.where(ok, values, torch.zeros_like(values))
-        self.seq_sum += v.sum()
-        self.seq_sumsq += (v * v).sum()
-        self.seq_count += ok.sum()
+        total, total_sq, count = finite_moments(values.reshape(-1))
+        self.seq_sum += total
+        self.seq_sumsq += total_sq
+        self.seq_count += count
 
     def update(self, preds: Tensor, target: Tensor) -> None:
         """Add grid pairs ``(..., H, W)``; dimension 0 indexes sequences (see module doc)."""

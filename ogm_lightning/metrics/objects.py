@@ -34,7 +34,7 @@ from ogm_lightning.metrics.functional_objects import (
     kept_objects,
     object_recall_counts,
 )
-from ogm_lightning.metrics.grid_metrics import SequenceStatMetric, mean_std
+from ogm_lightning.metrics.grid_metrics import SequenceStatMetric, finite_moments, mean_std
 
 _F64 = torch.float64
 
@@ -325,11 +325,11 @@ class ObjectRecall(SequenceStatMetric):
         self._add_group_values(self.kernel.reduce_groups(stats.sum(dim=1)))
 
     def _add_group_values(self, values: Tensor) -> None:
-        ok = torch.isfinite(values)  # (n_seq, groups); NaN = no object of that group
-        v = torch.where(ok, values, torch.zeros_like(values))
-        self.seq_sum += v.sum(dim=0)
-        self.seq_sumsq += (v * v).sum(dim=0)
-        self.seq_count += ok.sum(dim=0)
+        # values (n_seq, groups); NaN = no object of that group
+        total, total_sq, count = finite_moments(values)
+        self.seq_sum += total
+        self.seq_sumsq += total_sq
+        self.seq_count += count
 
     def compute(self) -> dict[str, Any]:
         """Pooled value, mean / std / n over sequences, overall and by class and size bucket."""

@@ -1,9 +1,10 @@
 """The one registry of metrics: everything the collection, the report, the horizon curves and the
 loggers need to know about a metric lives in its :class:`MetricInfo`.
 
-Adding a metric touches this file only: write its per-grid kernel (:mod:`._stats`) and its single
-metric class (:mod:`.grid_metrics`), then add a :class:`MetricInfo` to :data:`METRICS` (or call
-:func:`register_metric`). ``table`` says which default table shows it: ``"study"`` (the study's
+Adding a metric: write its per-grid kernel (a :class:`~._stats.StatKernel`) and its metric class
+(a :class:`~.grid_metrics.SequenceStatMetric`) in a module of its own, as ``blur.py``,
+``calibration.py`` and ``soft_iou.py`` do, then add a :class:`MetricInfo` to :data:`METRICS` here
+(or call :func:`register_metric`). ``table`` says which default table shows it: ``"study"`` (the study's
 MSE / IS / AP / Accuracy table), ``"extra"`` (further diagnostics, a second table) or
 ``"occupancy_flow"`` (the Waymo occupancy-flow metrics, pooled per step: they have a
 ``step_kernel`` instead of a per-grid ``kernel``, are computed by

@@ -2,5 +2,6 @@
 configuration, the non-finite guard, random state and checkpoints; its test and validation
 metrics come from :mod:`ogm_lightning.evaluation`.
 
-Imports ``evaluation``, ``models``, ``losses``, ``metrics`` and ``data``; never ``cli``.
+Imports ``evaluation``, ``models``, ``losses``, ``metrics`` and ``report``; never ``cli``. The
+data reach the task as batches through the trainer.
 """
