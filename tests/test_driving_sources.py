@@ -67,15 +67,28 @@ def _scenes(source: str, root: Path):
 # ---------------------------------------------------------------------------------------------
 
 
-def test_quaternion_and_slerp_match_scipy() -> None:
+def _matrix_by_formula(q: np.ndarray) -> np.ndarray:
+    """The rotation matrix of a unit quaternion (w, x, y, z), written out."""
+    w, x, y, z = q
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+
+
+def test_quaternion_and_slerp_match_the_formula_and_scipy_slerp() -> None:
     from scipy.spatial.transform import Rotation, Slerp
 
     rng = np.random.default_rng(0)
     for _ in range(20):
         q = rng.normal(size=4)
         q /= np.linalg.norm(q)
-        ref = Rotation.from_quat([q[1], q[2], q[3], q[0]]).as_matrix()  # scipy: x, y, z, w
+        ref = _matrix_by_formula(q)
         np.testing.assert_allclose(quaternion_matrix(q, where="q"), ref, atol=1e-12)
+        np.testing.assert_allclose(quaternion_matrices(q[None], where="q")[0], ref, atol=1e-12)
         q1 = rng.normal(size=4)
         q1 /= np.linalg.norm(q1)
         t = float(rng.uniform())
@@ -92,6 +105,12 @@ def test_quaternion_and_slerp_match_scipy() -> None:
     for a, b, t, g in zip(q0, q1, ts, got):
         rots = Rotation.from_quat(np.array([[*a[1:], a[0]], [*b[1:], b[0]]]))
         np.testing.assert_allclose(g, Slerp([0.0, 1.0], rots)([t]).as_matrix()[0], atol=1e-9)
+    # t = 0 and t = 1 are the ends (the result keeps q0's sign, and q1's up to sign)
+    np.testing.assert_allclose(slerp(q0, q1, np.zeros(50)), q0, atol=1e-9)
+    ends = slerp(q0, q1, np.ones(50))
+    np.testing.assert_allclose(np.abs((ends * q1).sum(axis=1)), 1.0, atol=1e-9)
+    assert ((slerp(q0, q1, ts) * q0).sum(axis=1) >= 0).all()
+    assert slerp(q0[:0], q1[:0], ts[:0]).shape == (0, 4)
     with pytest.raises(DataError, match="row 3"):
         quaternion_matrices(np.concatenate([q0[:3], [[1.0, 0.5, 0.0, 0.0]]]), where="table")
 

@@ -10,6 +10,8 @@ Conventions
 * Frames are right-handed with ``z`` up; ego frames have ``x`` forward and ``y`` left.
 * Lengths are metres.
 
+Quaternion algebra is :class:`scipy.spatial.transform.Rotation`'s; this module adds the checks.
+
 The SE(2) pose of a 3-D ego pose, used by the grid fusion
 (:mod:`ogm_lightning.data.geometry`), is its ``(x, y)`` translation and the yaw of its ``x`` axis
 projected on the world's ``xy`` plane (:func:`se2_of`).
@@ -18,6 +20,7 @@ projected on the world's ``xy`` plane (:func:`se2_of`).
 from __future__ import annotations
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from ogm_lightning.errors import DataError
 
@@ -62,14 +65,7 @@ def quaternion_matrix(q: np.ndarray | list | tuple, *, where: str) -> np.ndarray
             f"{where}: quaternion {q.tolist()} has norm {n:.6g}; expected a unit quaternion "
             "(w, x, y, z)"
         )
-    w, x, y, z = q / n
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-        ]
-    )
+    return _rotations(q[None]).as_matrix()[0]
 
 
 def quaternion_matrices(q: np.ndarray, *, where: str) -> np.ndarray:
@@ -91,35 +87,35 @@ def quaternion_matrices(q: np.ndarray, *, where: str) -> np.ndarray:
             f"{where} row {i}: quaternion {q[i].tolist()} has norm {n[i]:.6g}; expected a unit "
             "quaternion (w, x, y, z)"
         )
-    w, x, y, z = (q / n[:, None]).T
-    return np.stack(
-        [
-            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
-            np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
-            np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
-        ],
-        axis=1,
-    )
+    return _rotations(q).as_matrix()
 
 
 def slerp(q0: np.ndarray, q1: np.ndarray, t: float | np.ndarray) -> np.ndarray:
     """Spherical linear interpolation of unit quaternions ``(..., 4)`` ``(w, x, y, z)`` at ``t``
-    (``(...)``, in ``[0, 1]``), along the shorter arc; rows broadcast."""
+    (``(...)``, in ``[0, 1]``), along the shorter arc; rows broadcast. Each result has the sign
+    of ``q0`` (non-negative dot product with it), so ``t = 0`` gives ``q0`` normalised."""
     q0 = np.asarray(q0, dtype=np.float64)
     q1 = np.asarray(q1, dtype=np.float64)
-    q0 = q0 / np.linalg.norm(q0, axis=-1, keepdims=True)
-    q1 = q1 / np.linalg.norm(q1, axis=-1, keepdims=True)
-    t = np.asarray(t, dtype=np.float64)[..., None]
-    d = (q0 * q1).sum(axis=-1, keepdims=True)
-    q1 = np.where(d < 0.0, -q1, q1)
-    d = np.abs(d)
-    near = d > 1.0 - 1e-9
-    theta = np.arccos(np.minimum(d, 1.0))
-    s = np.where(near, 1.0, np.sin(theta))
-    arc = (np.sin((1 - t) * theta) * q0 + np.sin(t * theta) * q1) / s
-    line = q0 + t * (q1 - q0)
-    line = line / np.linalg.norm(line, axis=-1, keepdims=True)
-    return np.where(near, line, arc)
+    t = np.asarray(t, dtype=np.float64)
+    shape = np.broadcast_shapes(q0.shape[:-1], q1.shape[:-1], t.shape)
+    a = np.broadcast_to(q0, (*shape, 4)).reshape(-1, 4)
+    b = np.broadcast_to(q1, (*shape, 4)).reshape(-1, 4)
+    r0 = _rotations(a)
+    # the relative rotation's rotation vector is the shorter arc (angle <= pi)
+    step = (r0.inv() * _rotations(b)).as_rotvec() * np.broadcast_to(t, shape).reshape(-1, 1)
+    q = _wxyz(r0 * Rotation.from_rotvec(step))
+    q = np.where(((q * a).sum(axis=1) < 0.0)[:, None], -q, q)
+    return q.reshape(*shape, 4)
+
+
+def _rotations(q: np.ndarray) -> Rotation:
+    """scipy rotations of quaternions ``(N, 4)`` ``(w, x, y, z)`` (scipy orders them x, y, z, w)."""
+    return Rotation.from_quat(q[:, [1, 2, 3, 0]])
+
+
+def _wxyz(r: Rotation) -> np.ndarray:
+    """Quaternions ``(N, 4)`` ``(w, x, y, z)`` of scipy rotations."""
+    return r.as_quat()[:, [3, 0, 1, 2]]
 
 
 def check_rotation(r: np.ndarray, *, where: str) -> np.ndarray:
