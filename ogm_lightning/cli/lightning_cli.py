@@ -8,7 +8,6 @@ import time
 from pathlib import Path
 from typing import Any
 
-from jsonargparse.typing import register_type
 from lightning.pytorch.callbacks import ModelCheckpoint
 from lightning.pytorch.cli import LightningArgumentParser, LightningCLI
 
@@ -28,11 +27,6 @@ from ogm_lightning.training.task import OGMTask
 def _heads_to_channels(heads: Heads | None) -> list[str]:
     """Link target: the heads' channels in order (``data.target_channels``)."""
     return Heads(heads).channels
-
-
-# ``model.heads`` parses through :class:`Heads` (a preset name, ``{preset: ...}`` or a list) and
-# prints, saves and links as the resolved list of heads.
-register_type(Heads, serializer=Heads.to_config, deserializer=Heads)
 
 
 class OGMCLI(LightningCLI):

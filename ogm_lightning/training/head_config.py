@@ -11,6 +11,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+from jsonargparse.typing import register_type
 from torch import nn
 
 from ogm_lightning.channels import CHANNELS, OCCUPANCY, SEMANTIC_CLASSES
@@ -226,6 +227,11 @@ class Heads(Sequence[HeadConfig]):
 #: heads (:class:`HeadConfig` or mappings of its fields), another :class:`Heads`, or ``None``
 #: (occupancy only, L1, the reference 1×1 output convolution)
 HeadsSpec = Heads | str | Mapping[str, Any] | Sequence[HeadConfig | Mapping[str, Any]] | None
+
+
+# Configs (the CLI, and Lightning rebuilding a CLI checkpoint's task) parse ``heads`` through
+# Heads (a preset name, {preset: ...} or a list) and print and save the resolved list.
+register_type(Heads, serializer=Heads.to_config, deserializer=Heads)
 
 
 def _head(value: Any, where: str) -> HeadConfig:
