@@ -1,9 +1,10 @@
-"""The task's scalar options, checked once: :class:`TaskOptions`."""
+"""The task's scalar options, checked once: :class:`TaskOptions`, with its test options grouped
+in :class:`TestOptions`."""
 
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 from ogm_lightning.errors import ConfigError
@@ -15,9 +16,39 @@ LOSS_FRAMES = ("all", "future")
 
 
 @dataclass
+class TestOptions:
+    """How :class:`~ogm_lightning.training.task.OGMTask` scores a model in ``test``: the
+    ``model.test_horizons``, ``model.test_baseline``, ``model.ap_thresholds``, ``model.metrics``
+    and ``model.clamp_predictions`` options (see the task's docstring); ``__post_init__`` checks
+    them and fills the defaults (horizons sorted, ``None`` metrics: every registered one).
+
+    Raises:
+        ConfigError: naming the ``model.*`` option and what it must be.
+    """
+
+    __test__ = False  # not a pytest test class
+
+    horizons: list[int] | None = None
+    baseline: bool = True
+    ap_thresholds: int | None = DEFAULT_AP_THRESHOLDS
+    metrics: list[str] | None = None
+    clamp_predictions: bool = True
+
+    def __post_init__(self) -> None:
+        self.horizons = sorted(self.horizons or DEFAULT_HORIZONS)
+        if self.metrics is None:
+            self.metrics = list(metric_names(None))
+        else:
+            self.metrics = check_metric_names(list(self.metrics), "model.metrics")
+        if not self.metrics:
+            raise ConfigError("model.metrics must name at least one metric (or be null: all)")
+        self.clamp_predictions = bool(self.clamp_predictions)
+
+
+@dataclass
 class TaskOptions:
     """Rollout, optimiser and test options of :class:`~ogm_lightning.training.task.OGMTask`
-    (see its docstring); ``__post_init__`` checks them and fills the defaults.
+    (see its docstring); ``__post_init__`` checks them.
 
     Raises:
         ConfigError: naming the ``model.*`` option and what it must be.
@@ -29,11 +60,7 @@ class TaskOptions:
     lr: float = 1e-3
     lr_decay: float = 0.977
     weight_decay: float = 0.0
-    test_horizons: list[int] | None = None
-    test_baseline: bool = True
-    ap_thresholds: int | None = DEFAULT_AP_THRESHOLDS
-    metrics: list[str] | None = None
-    clamp_predictions: bool = True
+    test: TestOptions = field(default_factory=TestOptions)
 
     def __post_init__(self) -> None:
         if self.loss_frames not in LOSS_FRAMES:
@@ -44,14 +71,6 @@ class TaskOptions:
             raise ConfigError("model.context and model.horizon must be >= 1")
         if self.lr <= 0 or not 0 < self.lr_decay <= 1:
             raise ConfigError("model.lr must be > 0 and model.lr_decay in (0, 1]")
-        self.test_horizons = sorted(self.test_horizons or DEFAULT_HORIZONS)
-        if self.metrics is None:
-            self.metrics = list(metric_names(None))
-        else:
-            self.metrics = check_metric_names(list(self.metrics), "model.metrics")
-        if not self.metrics:
-            raise ConfigError("model.metrics must name at least one metric (or be null: all)")
-        self.clamp_predictions = bool(self.clamp_predictions)
 
 
 def as_dataclass(cls: type, value: Any) -> Any:

@@ -43,7 +43,7 @@ from ogm_lightning.training.divergence import DivergenceGuard
 from ogm_lightning.training.head_config import Heads
 from ogm_lightning.training.loggers import log_table
 from ogm_lightning.training.nonfinite import NonFiniteGuard
-from ogm_lightning.training.options import TaskOptions, as_dataclass
+from ogm_lightning.training.options import TaskOptions, TestOptions, as_dataclass
 
 __all__ = ["OGMTask"]
 
@@ -132,11 +132,13 @@ class OGMTask(L.LightningModule):
             lr=lr,
             lr_decay=lr_decay,
             weight_decay=weight_decay,
-            test_horizons=test_horizons,
-            test_baseline=test_baseline,
-            ap_thresholds=ap_thresholds,
-            metrics=metrics,
-            clamp_predictions=clamp_predictions,
+            test=TestOptions(
+                horizons=test_horizons,
+                baseline=test_baseline,
+                ap_thresholds=ap_thresholds,
+                metrics=metrics,
+                clamp_predictions=clamp_predictions,
+            ),
         )
         factory = factory_from_config(backbone)
         self.heads = Heads(heads)
@@ -216,23 +218,23 @@ class OGMTask(L.LightningModule):
 
     @property
     def test_horizons(self) -> list[int]:
-        return list(self.opts.test_horizons or [])
+        return list(self.opts.test.horizons or [])
 
     @property
     def test_baseline(self) -> bool:
-        return self.opts.test_baseline
+        return self.opts.test.baseline
 
     @property
     def ap_thresholds(self) -> int | None:
-        return self.opts.ap_thresholds
+        return self.opts.test.ap_thresholds
 
     @property
     def metrics(self) -> list[str]:
-        return list(self.opts.metrics or [])
+        return list(self.opts.test.metrics or [])
 
     @property
     def clamp_predictions(self) -> bool:
-        return self.opts.clamp_predictions
+        return self.opts.test.clamp_predictions
 
     # ------------------------------------------------------------------ setup
     @property
