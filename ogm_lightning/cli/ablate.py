@@ -14,7 +14,7 @@ An ablation file lists runs, or a grid of them, over the same CLI the user runs 
         args: {model.heads: [{name: occupancy, channels: [occupancy], loss: l1}]}
     grid:                              # ... and/or the product of axes; names "<a>-<b>-..."
       loss:                            # an axis: value label -> its configs / args
-        l1: {args: {model.heads.0.loss: l1}}
+        l1: {args: {model.heads: {preset: occupancy, loss: l1}}}
         ssim: {configs: [configs/loss/ssim.yaml]}
 
 Each run ``NAME`` lives in ``<out>/NAME``; it is
