@@ -73,7 +73,8 @@ def resolve_loss_ref(loss: Any, where: str) -> Any:
     """A head's ``loss`` value with a config reference (:func:`is_config_ref`) replaced by the
     file's content: a loss name, a mapping or a list. Anything else is returned unchanged.
 
-    The one resolver of loss files, used by the CLI's config pre-processing and by
+    The one resolver of loss files, used by
+    :class:`~ogm_lightning.training.head_config.Heads` and
     :class:`~ogm_lightning.training.head_config.HeadConfig`.
     """
     if not is_config_ref(loss):

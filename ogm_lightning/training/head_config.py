@@ -1,6 +1,7 @@
 """Task-level description of the output heads: which channels each head predicts and how it is
-trained. The CLI links the heads' channels to the data module's ``target_channels`` so a config
-names the classes once.
+trained. :class:`Heads` is the checked list a task holds, built from a preset name,
+``{preset: ...}`` or a list of :class:`HeadConfig`; the CLI links its channels to the data
+module's ``target_channels`` so a config names the classes once.
 """
 
 from __future__ import annotations
