@@ -113,6 +113,34 @@ def test_head_config_errors() -> None:
         _task([HeadConfig(loss="nope")])
 
 
+def test_heads_from_a_preset_a_preset_mapping_or_a_list() -> None:
+    import yaml
+    from helpers import REPO
+
+    from ogm_lightning import Heads
+
+    # the preset file, read here independently of the resolver
+    path = REPO / "configs" / "heads" / "vehicle_pedestrian.yaml"
+    listed = yaml.safe_load(path.read_text())["model"]["heads"]
+    task = OGMTask(backbone=TINY, heads="vehicle_pedestrian", input_channels=["occupancy"])
+    assert task.heads == Heads(listed) == Heads([HeadConfig(**h) for h in listed])
+    assert task.target_channels == ["occupancy", "vehicle", "pedestrian"]
+    assert task.head_slices == [slice(0, 1), slice(1, 3)]
+    assert task.losses[1].logits is True  # bce under a sigmoid reads the logits
+    # a checkpoint holds the resolved list as plain mappings
+    assert task.hparams["heads"] == [{**HeadConfig().__dict__, **h} for h in listed]
+    assert Heads(task.hparams["heads"]) == task.heads
+    swapped = Heads({"preset": "occupancy", "loss": "bce", "activation": "sigmoid"})
+    assert len(swapped) == 1 and (swapped[0].loss, swapped[0].activation) == ("bce", "sigmoid")
+    assert Heads(None) == Heads([HeadConfig()]) == Heads(Heads("occupancy"))
+    with pytest.raises(
+        ConfigError, match=r"model.heads\[1\] \(b\): channel 'occupancy' is already"
+    ):
+        Heads([{"name": "a"}, {"name": "b"}])
+    with pytest.raises(ConfigError, match="model.heads: expected a preset name"):
+        Heads(3)  # type: ignore[arg-type]
+
+
 def test_persistence_row_through_the_task_test_loop() -> None:
     task = OGMTask(backbone=TINY, heads=[HeadConfig()], test_horizons=[2])
     target = torch.rand(3, 8, 1, 16, 16)
