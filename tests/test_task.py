@@ -13,7 +13,7 @@ from helpers import assert_float_close
 from ogm_lightning.errors import ConfigError, DataError
 from ogm_lightning.losses import class_balanced_weights
 from ogm_lightning.models import PredRNNpp
-from ogm_lightning.training.head_config import HeadConfig, head_balances
+from ogm_lightning.training.head_config import HeadConfig
 from ogm_lightning.training.task import OGMTask
 
 TINY = functools.partial(PredRNNpp, num_hidden=[4], filter_size=3, patch_size=4)
@@ -71,7 +71,7 @@ def test_class_balance_weights_semantic_channels_and_occupancy() -> None:
         HeadConfig(name="sem", channels=["vehicle", "pedestrian"], loss="l1", class_balance=0.99),
     ]
     task = _task(heads)
-    task._balance = head_balances(task.head_cfgs, _manifest(counts))
+    task._balance = task.heads.balances(_manifest(counts))
     preds, target = torch.rand(1, 4, 3, 4, 4), torch.rand(1, 4, 3, 4, 4)
     target[:, :, 0] = (target[:, :, 0] > 0.5).float()
     _, parts = task.compute_loss(preds, preds, target)
@@ -93,9 +93,9 @@ def test_class_balance_errors() -> None:
         _task([HeadConfig(class_balance=1.0)])
     task = _task([HeadConfig(), HeadConfig(name="sem", channels=["cyclist"], class_balance=0.9)])
     with pytest.raises(DataError, match="needs class_counts.train for \\['cyclist'\\]"):
-        head_balances(task.head_cfgs, _manifest({"vehicle": {"cells": 3}}))
+        task.heads.balances(_manifest({"vehicle": {"cells": 3}}))
     with pytest.raises(DataError, match="lacks"):
-        head_balances(task.head_cfgs, SimpleNamespace(class_counts={}, path="m.json"))
+        task.heads.balances(SimpleNamespace(class_counts={}, path="m.json"))
 
 
 def test_head_config_errors() -> None:
@@ -111,6 +111,34 @@ def test_head_config_errors() -> None:
         _task([HeadConfig(loss={"name": "bce", "logits": True})])
     with pytest.raises(ConfigError, match="unknown loss"):
         _task([HeadConfig(loss="nope")])
+
+
+def test_heads_from_a_preset_a_preset_mapping_or_a_list() -> None:
+    import yaml
+    from helpers import REPO
+
+    from ogm_lightning import Heads
+
+    # the preset file, read here independently of the resolver
+    path = REPO / "configs" / "heads" / "vehicle_pedestrian.yaml"
+    listed = yaml.safe_load(path.read_text())["model"]["heads"]
+    task = OGMTask(backbone=TINY, heads="vehicle_pedestrian", input_channels=["occupancy"])
+    assert task.heads == Heads(listed) == Heads([HeadConfig(**h) for h in listed])
+    assert task.target_channels == ["occupancy", "vehicle", "pedestrian"]
+    assert task.head_slices == [slice(0, 1), slice(1, 3)]
+    assert task.losses[1].logits is True  # bce under a sigmoid reads the logits
+    # a checkpoint holds the resolved list as plain mappings
+    assert task.hparams["heads"] == [{**HeadConfig().__dict__, **h} for h in listed]
+    assert Heads(task.hparams["heads"]) == task.heads
+    swapped = Heads({"preset": "occupancy", "loss": "bce", "activation": "sigmoid"})
+    assert len(swapped) == 1 and (swapped[0].loss, swapped[0].activation) == ("bce", "sigmoid")
+    assert Heads(None) == Heads([HeadConfig()]) == Heads(Heads("occupancy"))
+    with pytest.raises(
+        ConfigError, match=r"model.heads\[1\] \(b\): channel 'occupancy' is already"
+    ):
+        Heads([{"name": "a"}, {"name": "b"}])
+    with pytest.raises(ConfigError, match="model.heads: expected a preset name"):
+        Heads(3)  # type: ignore[arg-type]
 
 
 def test_persistence_row_through_the_task_test_loop() -> None:
