@@ -1,6 +1,6 @@
 # The study's settings, one place: the GPU preset and every shipped experiment file
 # (configs/experiment/<set>/<row>.yaml), as `fit --config experiment/study_gpu --config
-# experiment/<set>/<row> --print_config` must resolve them. tests/test_study_configs.py checks every
+# experiment/<set>/<row> --print_config` must resolve them. tests/cli/test_study_configs.py checks every
 # file against this table (and that the table lists every file); docs/study_configs.md describes
 # the same rows.
 #

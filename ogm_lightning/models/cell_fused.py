@@ -13,7 +13,7 @@ convolutions run inside one :class:`torch.autograd.Function`:
   directly.
 
 The maths are those of the plain cell, operation for operation (only the order of a few float
-additions differs); ``tests/test_cell_fused.py`` checks it against the plain cell with
+additions differs); ``tests/models/test_cell_fused.py`` checks it against the plain cell with
 ``gradcheck`` in float64 and to float rounding in float32.
 """
 

@@ -20,7 +20,7 @@ from ogm_lightning.cli.lightning_cli import run_cli
 from ogm_lightning.models import MODELS, HeadSpec, build_network
 from ogm_lightning.models.factory import factory_from_config
 
-CONFIGS = Path(__file__).resolve().parent.parent / "configs"
+CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 LEARNED = sorted(MODELS)
 PRESETS = ("", "_cpu", "_tiny")
 COMMON = ["--data.batch_size=2", "--trainer.accelerator=cpu", "--trainer.enable_progress_bar=false"]

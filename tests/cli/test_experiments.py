@@ -1,5 +1,5 @@
 """Every head config, loss config and study experiment config trains through the real CLI, and the
-experiment files state only their difference (what each resolves to: tests/test_study_configs.py).
+experiment files state only their difference (what each resolves to: tests/cli/test_study_configs.py).
 
 These run the CLI in-process (``ogm_lightning.cli.main``), which is the same code path as
 ``python -m ogm_lightning`` without paying the interpreter start-up for every config.
@@ -51,7 +51,7 @@ def test_every_loss_config_trains(loss_file: Path, tiny_dataset: Path, tmp_path:
 
 EXPERIMENTS = sorted((CONFIGS / "experiment").glob("*/*.yaml"))
 # One config per set trains in the fast suite; the full sweep is marked slow. (Each resolves to
-# its study setting in tests/test_study_configs.py; the losses and head presets train above.)
+# its study setting in tests/cli/test_study_configs.py; the losses and head presets train above.)
 FAST = {
     "toy_study/ssim",
     "loss_study/l1",

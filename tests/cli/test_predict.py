@@ -126,7 +126,7 @@ def test_test_and_predict_memory_is_flat_in_the_number_of_sequences(fitted, tmp_
 
 def test_eval_only_model_flags_with_ckpt_path_are_applied(fitted, tmp_path):
     """``--model.test_horizons`` / ``--model.test_baseline`` with ``--ckpt_path`` are applied
-    (they do not change the weights); see tests/test_bad_input.py for a flag that is refused."""
+    (they do not change the weights); see tests/cli/test_bad_input.py for a flag that is refused."""
     import csv
 
     ds, ckpt = fitted

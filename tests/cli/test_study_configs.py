@@ -2,7 +2,7 @@
 options they rely on: Sinkhorn in cell-index coordinates, unclamped scoring
 (``model.clamp_predictions``), epochs drawn with replacement (``data.train_samples``).
 
-The fast_dev_run sweep over every experiment file is in tests/test_experiments.py.
+The fast_dev_run sweep over every experiment file is in tests/cli/test_experiments.py.
 """
 
 from __future__ import annotations

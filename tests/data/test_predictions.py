@@ -422,17 +422,19 @@ with open(f"wrote.rank{trainer.global_rank}", "w") as f:
 def test_ddp_two_ranks_write_each_sequence_once(tiny_dataset, tmp_path, n, rows):
     """Real DDP (2 CPU processes). Lightning's predict sampler does not pad: 5 sequences split
     3 + 2 (rank 0: 0, 2, 4; rank 1: 1, 3), 6 split 3 + 3."""
+    import os
     import sys
     from pathlib import Path
 
-    tests = Path(__file__).resolve().parent
+    here = Path(__file__).resolve().parent  # tests/data: this module; tests/: helpers.py
+    tests = os.pathsep.join([str(here), str(here.parent)])
     script = tmp_path / "ddp_predict.py"
     script.write_text(DDP_SCRIPT)
     out = tmp_path / "predictions"
     proc = run_command(
         [sys.executable, str(script), str(tiny_dataset), str(out), str(n)],
         cwd=tmp_path,
-        env={"PYTHONPATH": str(tests)},
+        env={"PYTHONPATH": tests},
     )
     wrote = {r: (tmp_path / f"wrote.rank{r}").read_text() for r in ("0", "1")}
     assert wrote == rows, proc.stdout

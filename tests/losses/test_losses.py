@@ -1,6 +1,6 @@
 """Per-pixel losses, SSIM, composites, class-balanced weights and error messages.
 
-The Sinkhorn losses have their own file, tests/test_sinkhorn.py.
+The Sinkhorn losses have their own file, tests/losses/test_sinkhorn.py.
 """
 
 from __future__ import annotations
@@ -407,7 +407,7 @@ def test_package_imports_only_torch_numpy_kornia():
 def test_loss_configs_are_the_named_losses():
     """configs/loss/ holds one file per registered loss, named as the loss, and each builds (the
     settings they carry are the study's: tests/study_settings.yaml, checked through the
-    experiment files in tests/test_study_configs.py)."""
+    experiment files in tests/cli/test_study_configs.py)."""
     import yaml
 
     found = set()

@@ -182,7 +182,7 @@ def test_scheduled_sampling_reverse_and_fixed_modes() -> None:
 
 # --- before/after equality with the code at ccfe31b (tests/fixtures/make_predrnnpp_fixture.py) ---
 
-_FIXTURE = Path(__file__).parent / "fixtures" / "predrnnpp_ccfe31b.pt"
+_FIXTURE = Path(__file__).resolve().parents[1] / "fixtures" / "predrnnpp_ccfe31b.pt"
 
 
 def _fixture_model(name: str, ref: dict, **extra: object) -> PredRNNpp:

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from helpers import TINY_MODEL
 
-sys.path.insert(0, str(Path(__file__).resolve().parent / "fixtures"))
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "fixtures"))
 
 from driving_world import WALL_Y, World, se3, to_frame  # noqa: E402
 from make_av2 import CUBOIDS, make_av2  # noqa: E402
