@@ -1,5 +1,7 @@
-"""Backbones behind the registry: parameter counts against the benchmark library, causality, the
-shared rollout, auxiliary losses and the attention against a brute-force reference."""
+"""Every backbone of the registry (``MODELS``, none listed by hand): shapes, causality, closed
+loop, gradients, the state-dict round trip and determinism given the seed; parameter counts
+against the benchmark library, the shared rollout, auxiliary losses and the attention against a
+brute-force reference."""
 
 from __future__ import annotations
 
@@ -337,3 +339,30 @@ def test_task_adds_and_logs_the_auxiliary_loss(name, monkeypatch):
     heads_only, _ = task.compute_loss(preds, logits, x[:, 1:])
     task.net.auxiliary_losses(preds, x[:, 1:])  # clear what this forward stored
     torch.testing.assert_close(loss, heads_only + logged[key], rtol=1e-5, atol=1e-7)
+
+
+@pytest.mark.parametrize("name", LEARNED)
+def test_state_dict_round_trip_gives_the_same_outputs(name):
+    """A network built with another seed, loaded from the state dict, predicts the same."""
+    model = _tiny(name)
+    torch.manual_seed(7)
+    other = build_network(_small(name), ["occupancy"], ["occupancy"], [HeadSpec(1)], context=3)
+    other.eval()
+    x = torch.rand(2, 7, 1, 8, 8)
+    assert not torch.allclose(other(x, 3), model(x, 3))
+    other.load_state_dict(model.state_dict())
+    torch.testing.assert_close(other(x, 3), model(x, 3), rtol=0, atol=0)
+
+
+@pytest.mark.parametrize("name", LEARNED)
+def test_same_seed_same_weights_and_outputs(name):
+    """Deterministic given the seed: two builds under ``manual_seed(0)`` are equal, in weights
+    and in outputs, in open and closed loop."""
+    a, b = _tiny(name), _tiny(name)
+    assert all(torch.equal(p, q) for p, q in zip(a.state_dict().values(), b.state_dict().values()))
+    x = torch.rand(2, 7, 1, 8, 8)
+    teacher = torch.ones(2, 5, dtype=torch.bool)
+    torch.testing.assert_close(a(x, 3), b(x, 3), rtol=0, atol=0)
+    torch.testing.assert_close(
+        a(x, 3, sampling_mask=teacher), b(x, 3, sampling_mask=teacher), rtol=0, atol=0
+    )
