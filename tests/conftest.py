@@ -13,25 +13,16 @@ os.environ.setdefault("WANDB_SILENT", "true")
 import pytest  # noqa: E402
 import torch  # noqa: E402
 
-torch.set_num_threads(max(1, min(2, os.cpu_count() or 1)))
+# One intra-op thread for the whole session, as the CLI subprocesses get (helpers.cli_env). The
+# tests' tensors are small: a second OpenMP thread gains little, and on a shared 2-core machine
+# its barriers spin whenever another process holds a core (measured on the backbone tests under
+# load: 129 s with 2 threads, 18 s with 1).
+torch.set_num_threads(1)
 
 
 @pytest.fixture(autouse=True)
 def _seed() -> None:
     torch.manual_seed(0)
-
-
-@pytest.fixture(scope="module")
-def one_thread():
-    """One intra-op thread for a module of small-tensor tests (``pytest.mark.usefixtures``).
-
-    A second OpenMP thread gains little on such tensors, and on a shared 2-core machine its
-    barriers stall whenever another process holds a core (observed: 10x slower runs).
-    """
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
 
 
 @pytest.fixture(scope="session")

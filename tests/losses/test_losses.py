@@ -35,9 +35,6 @@ from ogm_lightning.losses import (
 SHAPE = (2, 3, 2, 16, 16)
 
 
-pytestmark = pytest.mark.usefixtures("one_thread")
-
-
 @pytest.fixture
 def pair():
     g = torch.Generator().manual_seed(0)

@@ -34,16 +34,6 @@ RTOL64 = 1e-8
 RTOL32 = 1e-3
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    # these tensors are small: a second OpenMP thread gains little, and on a shared 2-core machine
-    # its barriers stall whenever another process holds a core (observed: 10x slower runs)
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
-
-
 def _frames(n_frames, h, w, dtype, seed=0):
     """Sparse, blobby grids (like occupancy) so that the divergences are far from 0."""
     g = torch.Generator().manual_seed(seed)
