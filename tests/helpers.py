@@ -2,8 +2,9 @@
 subprocess CLI runner, the in-process ``--print_config`` resolver, the study's expectation table
 and the float tolerance of comparisons across kernels.
 
-Test modules import it as ``from helpers import ...`` (pytest puts ``tests/`` on ``sys.path``, as
-for ``ddp_harness``). Fixtures live in ``conftest.py``.
+Test modules, in the subfolders that mirror the package (``tests/models/``, ``tests/cli/``, ...),
+import it as ``from helpers import ...``: pyproject.toml's ``pythonpath = ["tests"]`` puts
+``tests/`` on ``sys.path``, as for ``ddp_harness``. Fixtures live in ``tests/conftest.py``.
 """
 
 from __future__ import annotations
