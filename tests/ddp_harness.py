@@ -39,10 +39,19 @@ def _worker(rank: int, world: int, port: int, out: str, compute: Callable[[int],
 
 
 def on_two_ranks(compute: Callable[[int], Any], tmp_path: Path) -> Any:
-    """``compute(rank)`` on ranks 0 and 1 (a module-level function: it is pickled into spawned
-    processes); rank 0's return value."""
+    """``compute(rank)`` on ranks 0 and 1, rank 0's return value.
+
+    The ranks are forked, as in :func:`on_two_launched_ranks`: they start with this process's
+    imports instead of a fresh interpreter's import of torch (the session runs one intra-op
+    thread, so no OpenMP pool is forked)."""
     out = tmp_path / "rank0.pt"
-    mp.spawn(_worker, args=(2, _free_port(), str(out), compute), nprocs=2, join=True)
+    mp.start_processes(
+        _worker,
+        args=(2, _free_port(), str(out), compute),
+        nprocs=2,
+        join=True,
+        start_method="fork",
+    )
     return torch.load(out, weights_only=False)
 
 
