@@ -398,6 +398,7 @@ import torch
 from torch.utils.data import DataLoader, Subset
 from ogm_lightning.callbacks.prediction_writer import PredictionWriter
 from ogm_lightning.data import OGMDataModule
+from ogm_lightning.data.datamodule import collate_sequences
 from test_predictions import _tiny_task
 
 root, out, n = sys.argv[1], sys.argv[2], int(sys.argv[3])
@@ -405,7 +406,9 @@ torch.manual_seed(0)
 task = _tiny_task()
 dm = OGMDataModule(root=root, context=2, horizon=3, test_horizon=3, batch_size=2)
 dm.setup("fit")
-loader = DataLoader(Subset(dm.dataset("train", 5), range(n)), batch_size=2)
+loader = DataLoader(
+    Subset(dm.dataset("train", 5), range(n)), batch_size=2, collate_fn=collate_sequences
+)
 trainer = L.Trainer(
     accelerator="cpu", devices=2, strategy="ddp", logger=False, enable_progress_bar=False,
     enable_checkpointing=False, enable_model_summary=False, callbacks=[PredictionWriter(out)],

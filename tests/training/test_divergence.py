@@ -45,8 +45,8 @@ def test_checks_can_be_turned_off_and_bad_values_are_config_errors():
 class _HugeAtStep(OGMTask):
     """Finite but huge raw outputs from training step :data:`BAD_STEP` on."""
 
-    def forward(self, inputs, *, sampling_mask=None):
-        preds, logits = super().forward(inputs, sampling_mask=sampling_mask)
+    def forward(self, inputs, *, sampling_mask=None, poses=None):
+        preds, logits = super().forward(inputs, sampling_mask=sampling_mask, poses=poses)
         if self.training and self.global_step >= BAD_STEP:
             preds, logits = preds * 1e20, logits * 1e20
         return preds, logits

@@ -34,8 +34,8 @@ def small_arrays(random_arrays_dataset) -> Path:
 class _NaNAtStep(OGMTask):
     """Predicts NaN in one cell at training step :data:`NAN_STEP` (teacher-forced forward)."""
 
-    def forward(self, inputs, *, sampling_mask=None):
-        preds, logits = super().forward(inputs, sampling_mask=sampling_mask)
+    def forward(self, inputs, *, sampling_mask=None, poses=None):
+        preds, logits = super().forward(inputs, sampling_mask=sampling_mask, poses=poses)
         if self.training and self.global_step == NAN_STEP:
             preds, logits = preds.clone(), logits.clone()
             preds[0, 3, 0, 4, 4] = float("nan")
