@@ -15,6 +15,7 @@ from helpers import TINY_MODEL, run_cli
 
 from ogm_lightning import OGMTask
 from ogm_lightning.data import OGMDataModule
+from ogm_lightning.evaluation import BASELINES
 from ogm_lightning.metrics import metric_names
 from ogm_lightning.metrics.objects import ObjectRecall
 from ogm_lightning.models import PredRNNpp
@@ -48,7 +49,7 @@ def test_cli_test_prints_both_tables_and_report_joins_them(
     assert "persistence" in second and "predrnnpp" in second and "T = 15" in second
     tables = runs["b"] / "tables"
     rows = list(csv.DictReader(io.StringIO((tables / "metrics_extra.csv").read_text())))
-    assert {r["run"] for r in rows} == {"predrnnpp", "persistence", "skill/persistence"}
+    assert {r["run"] for r in rows} == {"predrnnpp", *BASELINES, *(f"skill/{b}" for b in BASELINES)}
     assert {r["channel"] for r in rows} == {"occupancy"}
     for m in EXTRA:
         assert f"{m}_mean" in rows[0] and f"{m}_n" in rows[0]

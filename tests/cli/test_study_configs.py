@@ -160,13 +160,11 @@ def test_coordinates_option_errors() -> None:
 class _Constant(nn.Module):
     """A stand-in network predicting the value 2.0 everywhere (outside [0, 1])."""
 
-    observes_targets = False
-
     def __init__(self) -> None:
         super().__init__()
         self.dummy = nn.Parameter(torch.zeros(()))
 
-    def forward(self, inputs, context, sampling_mask=None, return_logits=True):
+    def forward(self, inputs, context, sampling_mask=None, return_logits=True, poses=None):
         b, t, _, h, w = inputs.shape
         out = torch.full((b, t - 1, 1, h, w), 2.0) + 0 * self.dummy
         return out, out
