@@ -2,9 +2,10 @@
 # It moves the last observed frame once per horizon by the ego's motion (from the data set's ego
 # poses) plus a learned per-cell object flow, with nearest-cell resampling, and adds a bounded
 # correction (model.output: warp; untrained it is the ego-motion baseline; docs/output_modes.md,
-# docs/results/default_warp.md). lr 3e-4: at 3e-3 training moved the model away from the baseline it
-# starts at and never came back (docs/results/default_warp.md). The study presets
-# (experiment/study_gpu*) set output: direct.
+# docs/results/default_warp.md). Trained closed loop (sampling.start 0: the model always sees its own
+# predictions, as at test time) at lr 3e-4 for 6 epochs: at lr 3e-3, or with teacher forcing first,
+# training moved the model away from the baseline it starts at (docs/results/default_warp.md).
+# The study presets (experiment/study_gpu*) set output: direct.
 # Loaded automatically by `python -m ogm_lightning fit|validate|test|predict`, followed by
 # backbone/predrnnpp_cpu.yaml (the network: model.backbone) and trainer/callbacks.yaml (the one home
 # of the callbacks list); any --config or --key value given on the command line overrides them. GPU preset: experiment/study_gpu. How configs compose:
@@ -13,7 +14,7 @@ seed_everything: 0
 trainer:
   accelerator: auto
   devices: 1
-  max_epochs: 15
+  max_epochs: 6
   log_every_n_steps: 10
   gradient_clip_val: 1.0
   logger:
@@ -30,7 +31,7 @@ model:
       loss: l1
   sampling:
     mode: linear
-    start: 1.0
+    start: 0.0
     end: 0.0
     decay_steps: 400
   output: warp

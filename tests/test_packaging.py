@@ -114,7 +114,7 @@ def test_wheel_installs_offline_and_trains_from_an_empty_directory(tmp_path: Pat
     cli = (python, "-m", "ogm_lightning")
     printed = _sh(*cli, "fit", "--print_config", cwd=empty, env=env)
     assert "class_path: ogm_lightning.callbacks.PredictionGrid" in printed
-    assert "max_epochs: 15" in printed  # default.yaml was applied
+    assert "max_epochs: 6" in printed  # default.yaml was applied
     study = _sh(
         *cli, "fit", "--config", "experiment/loss_study/ssim", "--print_config", cwd=empty, env=env
     )
