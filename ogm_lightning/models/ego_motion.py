@@ -504,6 +504,37 @@ def future_motion(
     return lin.clone(), -steps.view(1, -1, 1) * d.unsqueeze(1)
 
 
+def _baseline_motion(
+    context: Tensor,
+    horizon: int,
+    poses: Tensor | None,
+    channels: Sequence[str] | None,
+    cell_size: float,
+    ego_mask: Tensor | None,
+    max_shift: int,
+    subcell: bool,
+) -> tuple[list[str], Tensor, Tensor, Tensor]:
+    """What :func:`ego_motion_baseline` and :func:`ego_motion_flow` share: the channel names, the
+    ego box ``(B, H, W)`` and the maps ``(lin, shift)`` of :func:`future_motion` from each future
+    frame's cells to the last context frame."""
+    if context.dim() != 5:
+        raise ShapeError(f"context must be (B, τ, C, H, W), got {tuple(context.shape)}")
+    b, _, c, h, w = context.shape
+    names = list(_resolve_channels(c, channels))
+    if OCCUPANCY not in names:
+        raise ShapeError(f"the ego-motion baseline needs an {OCCUPANCY!r} channel, got {names}")
+    occ_index = names.index(OCCUPANCY)
+    if ego_mask is None:
+        box = ego_box(context[:, :, occ_index])
+    else:
+        box = ego_mask.to(device=context.device, dtype=torch.bool).expand(b, h, w)
+    lin, shift = future_motion(
+        context, horizon, poses=poses, cell_size=cell_size, occupancy_index=occ_index,
+        exclude=box, max_shift=max_shift, subcell=subcell,
+    )  # fmt: skip
+    return names, box, lin, shift
+
+
 def ego_motion_baseline(
     context: Tensor,
     horizon: int,
@@ -540,23 +571,12 @@ def ego_motion_baseline(
     Returns:
         ``(B, horizon, C, H, W)``.
     """
-    if context.dim() != 5:
-        raise ShapeError(f"context must be (B, τ, C, H, W), got {tuple(context.shape)}")
     if mode not in RESAMPLING_MODES:
         raise unknown_name("resampling mode", mode, list(RESAMPLING_MODES))
-    b, tau, c, h, w = context.shape
-    names = _resolve_channels(c, channels)
-    if OCCUPANCY not in names:
-        raise ShapeError(f"the ego-motion baseline needs an {OCCUPANCY!r} channel, got {names}")
-    occ_index = names.index(OCCUPANCY)
-    if ego_mask is None:
-        box = ego_box(context[:, :, occ_index])
-    else:
-        box = ego_mask.to(device=context.device, dtype=torch.bool).expand(b, h, w)
-    lin, shift = future_motion(
-        context, horizon, poses=poses, cell_size=cell_size, occupancy_index=occ_index,
-        exclude=box, max_shift=max_shift, subcell=subcell,
-    )  # fmt: skip
+    names, box, lin, shift = _baseline_motion(
+        context, horizon, poses, channels, cell_size, ego_mask, max_shift, subcell
+    )
+    b, _, c, h, w = context.shape
     last = context[:, -1]
     fill = unknown_fill(names, context)
     rep = last.unsqueeze(1).expand(b, horizon, c, h, w).reshape(b * horizon, c, h, w)
@@ -587,21 +607,10 @@ def ego_motion_flow(
     cells of the ego box, which the baseline keeps in place, have zero flow. The arguments are
     those of :func:`ego_motion_baseline`.
     """
-    if context.dim() != 5:
-        raise ShapeError(f"context must be (B, τ, C, H, W), got {tuple(context.shape)}")
-    b, tau, c, h, w = context.shape
-    names = _resolve_channels(c, channels)
-    if OCCUPANCY not in names:
-        raise ShapeError(f"the ego-motion baseline needs an {OCCUPANCY!r} channel, got {names}")
-    occ_index = names.index(OCCUPANCY)
-    if ego_mask is None:
-        box = ego_box(context[:, :, occ_index])
-    else:
-        box = ego_mask.to(device=context.device, dtype=torch.bool).expand(b, h, w)
-    lin, shift = future_motion(
-        context, horizon, poses=poses, cell_size=cell_size, occupancy_index=occ_index,
-        exclude=box, max_shift=max_shift, subcell=subcell,
-    )  # fmt: skip
+    _, box, lin, shift = _baseline_motion(
+        context, horizon, poses, channels, cell_size, ego_mask, max_shift, subcell
+    )
+    b, _, _, h, w = context.shape
     eye = identity_map((b, 1), context)
     prev = (torch.cat((eye[0], lin[:, :-1]), dim=1), torch.cat((eye[1], shift[:, :-1]), dim=1))
     step = compose_maps(invert_map(prev), (lin, shift))  # frame k cells -> frame k-1 positions
