@@ -9,7 +9,7 @@ Every function takes grids ``(..., H, W)`` with values in [0, 1] and returns one
 * 2 = occupied  ``p >= high``
 
 The occupancy-flow metrics' functional forms (per step over every cell of a batch) live in
-:mod:`.functional_flow` and are re-exported here: :func:`occupancy_auc`,
+:mod:`.functional_flow` and are part of this namespace too: :func:`occupancy_auc`,
 :func:`pooled_soft_iou`, :func:`flow_epe`, :func:`flow_grounded_auc`,
 :func:`flow_grounded_soft_iou`, with :func:`flow_origins` and :func:`warp_origin`.
 """
@@ -23,7 +23,7 @@ from torch import Tensor
 
 from ogm_lightning.errors import ConfigError
 from ogm_lightning.metrics._checks import DEFAULT_THRESHOLDS, check_pair, check_thresholds
-from ogm_lightning.metrics.functional_flow import (  # noqa: F401 (re-exported)
+from ogm_lightning.metrics.functional_flow import (  # noqa: F401 (this namespace)
     flow_epe,
     flow_grounded_auc,
     flow_grounded_soft_iou,
