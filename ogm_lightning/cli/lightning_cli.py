@@ -172,7 +172,7 @@ class OGMCLI(LightningCLI):
                 init.pop("anonymous", None)
 
     def after_test(self) -> None:
-        from ogm_lightning.evaluation import FLOW_TABLE_STEM, FLOW_TABLE_TITLE
+        from ogm_lightning.evaluation import FLOW_TABLE_STEM, FLOW_TABLE_TITLE, PAIRED_TABLE_TITLE
         from ogm_lightning.report import print_table, write_curves, write_table
 
         model = self.model
@@ -186,6 +186,10 @@ class OGMCLI(LightningCLI):
         if flow is not None:
             paths += write_table(flow, out, stem=FLOW_TABLE_STEM)
             print_table(flow, title=FLOW_TABLE_TITLE)
+        paired = getattr(model, "test_paired_report", None)
+        if paired is not None:
+            paths += paired.write(out)
+            print(f"\n{PAIRED_TABLE_TITLE}\n{paired}")
         print(f"tables written to {', '.join(str(p) for p in paths)}")
 
     def after_predict(self) -> None:

@@ -6,7 +6,8 @@ change of a metric or of a metric convention costs one ``score`` per run instead
 What is scored, and how it matches ``test``: :func:`ogm_lightning.evaluation.score_predictions`.
 
 The tables are those of ``test`` (:func:`ogm_lightning.evaluation.result_tables`):
-``metrics.csv`` / ``.md``, ``metrics_extra.*``, ``metrics_occupancy_flow.*`` and ``curves.csv``, written to ``--out`` (default:
+``metrics.csv`` / ``.md``, ``metrics_extra.*``, ``metrics_occupancy_flow.*``, ``metrics_paired.*``
+and ``curves.csv``, written to ``--out`` (default:
 the ``tables`` directory next to ``PRED_DIR``, where ``test`` writes them). The command's options
 are generated from :func:`score` and the :func:`score_predictions` options it forwards.
 """
@@ -19,9 +20,11 @@ from typing import Any
 from ogm_lightning.evaluation import (
     FLOW_TABLE_STEM,
     FLOW_TABLE_TITLE,
+    PAIRED_TABLE_TITLE,
     flow_table,
+    paired_table,
     result_tables,
-    score_flow_table,
+    score_tables,
 )
 
 __all__ = ["score"]
@@ -41,7 +44,7 @@ def score(pred_dir: str | Path, *, out: str | Path | None = None, **options: Any
     """
     from ogm_lightning.report import print_table, write_curves, write_table
 
-    results, flow_results = score_flow_table(pred_dir, **options)
+    results, flow_results, paired_results = score_tables(pred_dir, **options)
     # the model row is the first, the baselines (when scored) follow: skill rows as in test
     table = result_tables(results, next(iter(results)))
     dest = Path(out) if out is not None else Path(pred_dir).resolve().parent / "tables"
@@ -51,5 +54,9 @@ def score(pred_dir: str | Path, *, out: str | Path | None = None, **options: Any
     if flow is not None:
         paths += write_table(flow, dest, stem=FLOW_TABLE_STEM)
         print_table(flow, title=FLOW_TABLE_TITLE)
+    paired = paired_table(paired_results)
+    if paired is not None:
+        paths += paired.write(dest)
+        print(f"\n{PAIRED_TABLE_TITLE}\n{paired}")
     print(f"tables written to {', '.join(str(p) for p in paths)}")
     return 0

@@ -8,6 +8,8 @@ all score, with the same functions.
   :data:`DEFAULT_AP_THRESHOLDS`;
 * :class:`TestEvaluator`: the model and the baselines on the same sequences, one split or two;
 * :func:`result_tables`: the test table, a skill row of the model against each baseline;
+* :class:`PairedDifferences`, :func:`paired_table`: the paired per-sequence comparison of the
+  model against each baseline (``metrics_paired.csv``);
 * :class:`LossMean`, :class:`StepMSE`, :class:`BaselineSkill`: validation's loss, per-step MSE
   and skill;
 * :func:`score_predictions`: the test metrics of a predictions directory.
@@ -37,7 +39,16 @@ from ogm_lightning.evaluation.flow_table import (
     predicted_objects,
 )
 from ogm_lightning.evaluation.frames import future_frames, prediction_batch
-from ogm_lightning.evaluation.score import score_flow_table, score_predictions
+from ogm_lightning.evaluation.paired import (
+    PAIRED_TABLE_STEM,
+    PAIRED_TABLE_TITLE,
+    PairedDifferences,
+    PairedTable,
+    beyond_the_spread,
+    paired_label,
+    paired_table,
+)
+from ogm_lightning.evaluation.score import score_predictions, score_tables
 from ogm_lightning.evaluation.semantics import semantic_source, semantic_truth
 from ogm_lightning.evaluation.spec import DEFAULT_AP_THRESHOLDS, DEFAULT_HORIZONS, EvalSpec
 from ogm_lightning.evaluation.tables import result_headline, result_tables
@@ -57,15 +68,22 @@ __all__ = [
     "FlowBatch",
     "LossMean",
     "OccupancyFlowTable",
+    "PAIRED_TABLE_STEM",
+    "PAIRED_TABLE_TITLE",
+    "PairedDifferences",
+    "PairedTable",
     "StepMSE",
     "TestEvaluator",
     "baseline_names",
+    "beyond_the_spread",
     "ego_motion",
     "flow_table",
     "future_frames",
     "get_baseline",
     "merged",
     "object_truth",
+    "paired_label",
+    "paired_table",
     "per_step_flow",
     "persistence",
     "prediction_batch",
@@ -73,8 +91,8 @@ __all__ = [
     "register_baseline",
     "result_headline",
     "result_tables",
-    "score_flow_table",
     "score_predictions",
+    "score_tables",
     "semantic_source",
     "semantic_truth",
 ]

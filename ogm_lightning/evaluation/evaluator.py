@@ -22,6 +22,12 @@ from ogm_lightning.evaluation.flow_table import (
     predicted_objects,
 )
 from ogm_lightning.evaluation.frames import future_frames
+from ogm_lightning.evaluation.paired import (
+    PairedDifferences,
+    PairedResult,
+    PairedTable,
+    paired_table,
+)
 from ogm_lightning.evaluation.spec import EvalSpec
 from ogm_lightning.evaluation.tables import result_headline, result_tables
 from ogm_lightning.metrics.collection import OGMMetricCollection
@@ -53,7 +59,9 @@ class TestEvaluator:
 
     With ``short_horizon`` set (``data.short_test_split``), horizons up to it are scored on the
     short split (loader 0) and the longer ones on the long split (loader 1), as the study tests
-    T = 5 and T = 15; per-step curves come from the long split.
+    T = 5 and T = 15; per-step curves come from the long split. Each baseline's per-sequence
+    values are also paired with the model's on the same sequences (:mod:`.paired`,
+    :meth:`paired_report`).
 
     Args:
         spec: what is scored (channels, metrics, horizons, object classes, ...).
@@ -120,6 +128,19 @@ class TestEvaluator:
             get_baseline(name).name: {part: make(part, self.baseline_channels) for part in _PARTS}
             for name in (baselines if self.baseline_channels else ())
         }
+        self.paired: dict[str, PairedDifferences] = {}
+        for part in _PARTS:
+            model, bases = self.model[part], [b[part] for b in self.baselines.values()]
+            if model is None or not bases or bases[0] is None:
+                continue
+            mine = set(model.horizon_keys)
+            paired = PairedDifferences(
+                [k for k in bases[0].horizon_keys if k in mine],
+                list(self.baselines),
+                ddof=collection_options.get("ddof", 1),
+                **{k: v for k, v in collection_options.items() if k == "sync_on_compute"},
+            )
+            self.paired[part] = paired.to(device) if device is not None else paired
         places = spec.places
         self._truth_channels = list(spec.channels)
         scorable = bool(places) or "occupancy" in self._truth_channels
@@ -226,6 +247,7 @@ class TestEvaluator:
             )
         scored = preds.clamp(0, 1) if self.clamp else preds
         metrics.update(scored, target, semantics)
+        model_values = metrics.last_sequence_values
         places = self.spec.places
         if flow is not None and self.flow is not None:
             occ = predicted_objects(places, self._truth_channels, self.spec.channels, scored)
@@ -247,6 +269,8 @@ class TestEvaluator:
             pred = get_baseline(name)(context, future, **options)
             pred = pred.clamp(0, 1) if self.clamp else pred
             coll.update(pred, fut_b, semantics)
+            if part in self.paired:
+                self.paired[part].update(name, model_values, coll.last_sequence_values)
             if flow is None or self.flow is None or name not in self.flow.baselines:
                 continue
             occ = predicted_objects(places, self._truth_channels, self.baseline_channels, pred)
@@ -268,6 +292,23 @@ class TestEvaluator:
         rows = self.results(name)
         table = result_tables(rows, name)
         return rows, table, result_headline(rows, table)
+
+    def paired_results(self) -> PairedResult:
+        """The paired differences of the model against each baseline (:mod:`.paired`), the
+        short and long parts merged: ``{baseline: {(h, channel, metric): stats}}``; a
+        collective under DDP."""
+        out: PairedResult = {}
+        for part in _PARTS:
+            if part in self.paired:
+                for baseline, per_key in self.paired[part].compute().items():
+                    out.setdefault(baseline, {}).update(per_key)
+        return out
+
+    def paired_report(self) -> tuple[PairedResult, PairedTable | None]:
+        """``(results, table)``: :meth:`paired_results` and its table
+        (:func:`~.paired.paired_table`; ``None`` without a baseline row)."""
+        rows = self.paired_results()
+        return rows, paired_table(rows)
 
     def flow_results(self, name: str) -> dict[str, dict[str, Any]]:
         """The occupancy-flow table's results ``{name: model, baseline: ...}`` (rows that got a

@@ -16,10 +16,12 @@ What is scored, and how it matches ``test`` (both go through :class:`~.evaluator
   the occupied components of the target;
 * the ego footprint of the source data set's manifest (``ego``): object recall and precision
   leave out the component that holds it;
-* the occupancy-flow table (:mod:`.flow_table`, :func:`score_flow_table`'s rows): the object
+* the occupancy-flow table (:mod:`.flow_table`, :func:`score_tables`' rows): the object
   occupancy of the last context frame (stored context, else the source data set) and of the
   predicted frames, the stored model flow (``flow``), true flow (``true_flow``) and observed codes
-  (``observed``) where the directory holds them.
+  (``observed``) where the directory holds them;
+* the paired table (:mod:`.paired`, :func:`score_tables`): the per-sequence differences of the
+  model against each baseline row, as ``test`` pairs them.
 """
 
 from __future__ import annotations
@@ -41,7 +43,7 @@ from ogm_lightning.evaluation.flow_table import FlowBatch
 from ogm_lightning.evaluation.spec import DEFAULT_AP_THRESHOLDS, DEFAULT_HORIZONS, EvalSpec
 from ogm_lightning.metrics.registry import check_metric_names, metric_names
 
-__all__ = ["score_flow_table", "score_predictions"]
+__all__ = ["score_predictions", "score_tables"]
 
 
 class _Source:
@@ -92,7 +94,8 @@ def score_predictions(
     name: str | None = None,
 ) -> dict[str, Any]:
     """Score a predictions directory with the registered metrics, as ``test`` does (the study's
-    and the extra tables' rows; :func:`score_flow_table` gives the occupancy-flow table's too).
+    and the extra tables' rows; :func:`score_tables` gives the occupancy-flow and the paired
+    tables' too).
 
     Args:
         pred_dir: a ``predict`` output (``<run_dir>/predictions``).
@@ -115,7 +118,7 @@ def score_predictions(
         ConfigError: unknown metrics, horizons longer than the stored ones.
         DataError: an unreadable predictions directory or data set.
     """
-    return score_flow_table(
+    return score_tables(
         pred_dir,
         metrics=metrics,
         horizons=horizons,
@@ -128,7 +131,7 @@ def score_predictions(
     )[0]
 
 
-def score_flow_table(
+def score_tables(
     pred_dir: str | Path,
     *,
     metrics: Sequence[str] | None = None,
@@ -139,17 +142,19 @@ def score_flow_table(
     batch_size: int = 8,
     name: str | None = None,
     flow_table: bool = True,
-) -> tuple[dict[str, Any], dict[str, Any]]:
-    """:func:`score_predictions` and the occupancy-flow table of the same pass.
+) -> tuple[dict[str, Any], dict[str, Any], dict[str, Any]]:
+    """:func:`score_predictions`, the occupancy-flow and the paired tables of the same pass.
 
     Args:
         flow_table: also score the occupancy-flow table (else its results are empty).
         others: as :func:`score_predictions`.
 
     Returns:
-        ``(results, flow_results)``: :func:`score_predictions`'s, and ``{row: result}`` of the
-        occupancy-flow table (:meth:`~.evaluator.TestEvaluator.flow_results`; empty when the
-        predicted channels hold neither the occupancy channel nor the object classes).
+        ``(results, flow_results, paired_results)``: :func:`score_predictions`'s, ``{row:
+        result}`` of the occupancy-flow table (:meth:`~.evaluator.TestEvaluator.flow_results`;
+        empty when the predicted channels hold neither the occupancy channel nor the object
+        classes), and ``{baseline: {(h, channel, metric): stats}}`` of the paired table
+        (:meth:`~.evaluator.TestEvaluator.paired_results`; empty without a baseline row).
     """
     preds = load_predictions(pred_dir)
     m = preds.manifest
@@ -226,7 +231,7 @@ def score_flow_table(
             )
         evaluator.score(p, t, sem, context=context, poses=opt.get("poses"), flow=flow)
     label = name or str(m.extra.get("backbone") or "model")
-    return evaluator.results(label), evaluator.flow_results(label)
+    return evaluator.results(label), evaluator.flow_results(label), evaluator.paired_results()
 
 
 def _last_context(

@@ -77,6 +77,13 @@ class OGMMetricCollection(Metric):
     ``steps == 0``. :func:`ogm_lightning.report.flatten_result` turns it into loggable scalars;
     :mod:`ogm_lightning.report` into the tables.
 
+    After each ``update``, :attr:`last_sequence_values` holds that batch's per-sequence values
+    ``{(h, channel, metric): Tensor (B,)}`` (the keys of :attr:`horizon_keys`; the overall value
+    of a metric with groups; NaN where undefined for a sequence), the values whose sums give
+    ``mean`` / ``std``: a plain attribute, not a state (never reset, synced or summed), for a
+    paired comparison of two collections scored on the same sequences
+    (:class:`~ogm_lightning.evaluation.paired.PairedDifferences`).
+
     ``metrics`` are registry names (default ``None``: the study table's ``mse, is, ap,
     accuracy``); the result follows the registry's order. AP uses the binned curve with
     ``ap_thresholds`` bins (an int >= 2); ``None`` gives the exact AP, which keeps every
@@ -154,7 +161,9 @@ class OGMMetricCollection(Metric):
         self.ddof = check_ddof(name, ddof)
         self.validate_args = bool(validate_args)
 
-        base = KernelOptions(self.thresholds, ap_thresholds, empty_source, no_positive, empty_target)
+        base = KernelOptions(
+            self.thresholds, ap_thresholds, empty_source, no_positive, empty_target
+        )
         options = replace(base, **check_kernel_options(name, kernel_options, base))
         self.object_classes = tuple(options.object_classes)
         # per metric: the channels it applies to (registry), and one kernel for each of them
@@ -196,11 +205,24 @@ class OGMMetricCollection(Metric):
                     torch.zeros(n_c, n_s, kernel.n_groups, dtype=f64),
                     dist_reduce_fx="sum",
                 )
+        # the per-sequence values of the latest update (not a state: never synced or reset)
+        self.last_sequence_values: dict[tuple[int, str, str], Tensor] = {}
         self.keeps_grids = any(not self._kernels[m][0].additive for m in self.metric_names)
         if self.keeps_grids:
             # non-additive metrics (exact AP): the grids themselves, concatenated across ranks
             self.add_state("kept_preds", [], dist_reduce_fx="cat")
             self.add_state("kept_target", [], dist_reduce_fx="cat")
+
+    @property
+    def horizon_keys(self) -> list[tuple[int, str, str]]:
+        """The ``(h, channel, metric)`` keys of ``compute()["horizons"]`` and of
+        :attr:`last_sequence_values`, in the collection's order (metric, channel, horizon)."""
+        return [
+            (h, self.channels[ci], m)
+            for m in self.metric_names
+            for ci in self._channel_idx[m]
+            for h in self.horizons
+        ]
 
     @property
     def frames_needed(self) -> int:
@@ -236,6 +258,7 @@ class OGMMetricCollection(Metric):
                 f"collection with horizons / steps <= {t}"
             )
         sem = None
+        self.last_sequence_values = {}
         if self.needs_semantics:
             k = len(self.object_classes)
             shape = None if semantics is None else tuple(semantics.shape)
@@ -267,6 +290,9 @@ class OGMMetricCollection(Metric):
                     values = kernel.reduce_groups(per_seq)  # (B, slots, G)
                 else:
                     values = kernel.slot_values(p, y, self._slots)[..., None]  # (B, slots, 1)
+                ch = self.channels[ci]
+                for hi, h_ in enumerate(self.horizons):
+                    self.last_sequence_values[(h_, ch, m)] = values[:, hi, 0]
                 total, total_sq, count = finite_moments(values)
                 getattr(self, f"{m}_seq_sum")[j] += total
                 getattr(self, f"{m}_seq_sumsq")[j] += total_sq

@@ -77,6 +77,9 @@ class SequenceStatMetric(Metric):
     """Base class: a :class:`~ogm_lightning.metrics._stats.StatKernel` pooled and per sequence.
 
     Subclasses set ``self.kernel`` before calling :meth:`_add_states`.
+
+    :attr:`last_sequence_values` ``(N,)``: the per-sequence values of the latest ``update`` (NaN
+    where undefined; ``None`` before the first), a plain attribute, not a state.
     """
 
     is_differentiable = False
@@ -93,6 +96,7 @@ class SequenceStatMetric(Metric):
         super().__init__(**kwargs)
         self.ddof = check_ddof(type(self).__name__, ddof)
         self.validate_args = bool(validate_args)
+        self.last_sequence_values: Tensor | None = None
 
     def _add_states(self) -> None:
         self.add_state("total", torch.zeros(self.kernel.size, dtype=_F64), dist_reduce_fx="sum")
@@ -102,6 +106,7 @@ class SequenceStatMetric(Metric):
     def _add_sequence_values(self, values: Tensor) -> None:
         # Undefined per-sequence values (AP of a sequence without positives) are NaN: leave them
         # out of the mean and std, and count only the others.
+        self.last_sequence_values = values.reshape(-1)
         total, total_sq, count = finite_moments(values.reshape(-1))
         self.seq_sum += total
         self.seq_sumsq += total_sq

@@ -326,6 +326,7 @@ class ObjectRecall(SequenceStatMetric):
 
     def _add_group_values(self, values: Tensor) -> None:
         # values (n_seq, groups); NaN = no object of that group
+        self.last_sequence_values = values[:, 0]
         total, total_sq, count = finite_moments(values)
         self.seq_sum += total
         self.seq_sumsq += total_sq

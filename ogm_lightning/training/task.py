@@ -193,6 +193,9 @@ class OGMTask(L.LightningModule):
         # ... and the occupancy-flow table's (``None`` when nothing was scored).
         self.test_flow_results: dict[str, Any] = {}
         self.test_flow_report: Any = None
+        # ... and the paired table of the model against each baseline (``None`` without one).
+        self.test_paired_results: dict[str, Any] = {}
+        self.test_paired_report: Any = None
 
     # ------------------------------------------------------------------ options
     # The checked options of :attr:`opts`, read by the hooks, the evaluation and the callbacks.
@@ -433,6 +436,7 @@ class OGMTask(L.LightningModule):
         assert self.evaluator is not None
         self.test_results, self.test_report, headline = self.evaluator.report(self.model_name)
         self.test_flow_results, self.test_flow_report = self.evaluator.flow_report(self.model_name)
+        self.test_paired_results, self.test_paired_report = self.evaluator.paired_report()
         if self.test_flow_report is not None:
             headline.update(
                 {f"occupancy_flow/{k}": v for k, v in self.test_flow_report.headline().items()}
@@ -444,6 +448,7 @@ class OGMTask(L.LightningModule):
                 ("test/table", self.test_report),
                 ("test/table_extra", self.test_report.extra),
                 ("test/table_occupancy_flow", self.test_flow_report),
+                ("test/table_paired", self.test_paired_report),
             ):
                 if part is not None:
                     log_table(self.trainer, key, part.columns(), part.rows())
