@@ -87,6 +87,28 @@ def test_matches_single_metrics() -> None:
                 torch.testing.assert_close(out["steps"][(ch, m)]["value"][t], want["value"])
 
 
+def test_last_sequence_values_are_the_latest_batch_per_sequence() -> None:
+    preds, target = make_data(b=5, t=4, seed=2)
+    coll = build_metric_collection(CHANNELS, horizons=(1, 3))
+    coll.update(preds[:2], target[:2])
+    coll.update(preds[2:], target[2:])
+    got = coll.last_sequence_values
+    assert list(got) == coll.horizon_keys and set(got) == set(coll.compute()["horizons"])
+    p, y = preds[2:], target[2:]
+    for ci, ch in enumerate(CHANNELS):
+        for h in (1, 3):
+            # MSE of each sequence of the latest batch, directly
+            want = ((p[:, :h, ci].double() - y[:, :h, ci].double()) ** 2).mean(dim=(1, 2, 3))
+            torch.testing.assert_close(got[(h, ch, "mse")].double(), want)
+            for m in STUDY:
+                ref = single_metric(m, ch)
+                ref.update(p[:, :h, ci], y[:, :h, ci])
+                assert ref.last_sequence_values is not None and got[(h, ch, m)].shape == (3,)
+                torch.testing.assert_close(
+                    got[(h, ch, m)].double(), ref.last_sequence_values.double(), equal_nan=True
+                )
+
+
 def test_horizon_longer_than_predictions() -> None:
     coll = build_metric_collection(["occupancy"], horizons=(5, 15))
     preds, target = make_data(t=5, c=1)
@@ -96,9 +118,7 @@ def test_horizon_longer_than_predictions() -> None:
     short = build_metric_collection(["occupancy"], horizons=(2,), per_step=False)
     short.update(preds, target)
     out = short.compute()
-    assert out["steps"] == {} and set(out["horizons"]) == {
-        (2, "occupancy", m) for m in STUDY
-    }
+    assert out["steps"] == {} and set(out["horizons"]) == {(2, "occupancy", m) for m in STUDY}
 
 
 def test_bad_input_and_config() -> None:
