@@ -59,6 +59,17 @@ def test_cli_test_prints_both_tables_and_report_joins_them(
     assert 1 <= int(persist["object_recall_n"]) <= 4  # test_long holds 4 sequences
     assert "object_recall" not in (tables / "metrics.csv").read_text()
     assert (tables / "metrics_extra.md").read_text().startswith("| Horizon |")
+    # the paired table: the model against each baseline, per horizon, every metric
+    paired = list(csv.DictReader(io.StringIO((tables / "metrics_paired.csv").read_text())))
+    assert [(r["run"], r["horizon"]) for r in paired] == [
+        (f"paired/{b}", h) for h in ("5", "15") for b in BASELINES
+    ]
+    for m in (*metric_names("study"), *EXTRA):
+        assert f"{m}_diff_mean" in paired[0] and f"{m}_win_share" in paired[0]
+    mse = next(r for r in paired if r["run"] == "paired/persistence" and r["horizon"] == "5")
+    assert int(mse["mse_n"]) == 4 and 0.0 <= float(mse["mse_win_share"]) <= 1.0
+    assert "positive = model better" in (tables / "metrics_paired.md").read_text()
+    assert "Paired per-sequence differences" in p.stdout
     # horizon curves (test end) carry the extra metrics, the reliability diagram is written
     curves = (tables / "horizon_curves_test.csv").read_text()
     assert ",object_recall," in curves and ",ece," in curves

@@ -36,7 +36,8 @@ def test_score_equals_test_on_the_same_sequences(tiny_dataset: Path, tmp_path: P
     out = tmp_path / "scored"
     p = run_cli("score", str(tmp_path / "pred" / "predictions"), "--out", str(out), cwd=tmp_path)
     assert "persistence" in p.stdout and "ego_motion" in p.stdout
-    for stem in ("metrics.csv", "metrics_extra.csv", "metrics_occupancy_flow.csv"):
+    stems = ("metrics.csv", "metrics_extra.csv", "metrics_occupancy_flow.csv", "metrics_paired.csv")
+    for stem in stems:
         tested = _rows(tmp_path / "test" / "tables" / stem)
         scored = _rows(out / stem)
         assert set(tested) == set(scored) and tested
