@@ -1,5 +1,6 @@
 """DDP through the Python API on CPU (2 gloo ranks): ``Trainer(strategy="ddp").test(task, dm)``
-and ``.validate`` give the one-process numbers, each sequence counted once. The splits hold odd
+and ``.validate`` give the one-process numbers (the test table and the paired table), each
+sequence counted once. The splits hold odd
 numbers of sequences, which 2 ranks do not divide: Lightning's padding sampler would count one
 twice; the DataModule's own loaders split them without padding."""
 
@@ -36,10 +37,16 @@ def _evaluate(rank: int, root: str, devices: int, workdir: str) -> dict[str, Any
         enable_model_summary=False, default_root_dir=workdir,
     )  # fmt: skip
     trainer.test(task, datamodule=dm, verbose=False)
-    table = task.test_report
+    table, paired = task.test_report, task.test_paired_report
     trainer.validate(task, datamodule=dm, verbose=False)
     val = {k: float(v) for k, v in trainer.callback_metrics.items() if k.startswith("val/")}
-    return {"columns": table.columns(), "rows": table.rows(), "val": val}
+    return {
+        "columns": table.columns(),
+        "rows": table.rows(),
+        "paired_columns": paired.columns(),
+        "paired_rows": paired.rows(),
+        "val": val,
+    }
 
 
 def _close(a: Any, b: Any) -> bool:
@@ -71,6 +78,12 @@ def test_two_ranks_through_the_python_api_equal_one_process(
                 # every sequence once (object recall counts only the sequences with objects)
                 if col.endswith("_n") and col != "object_recall_n":
                     assert value == N_TEST, (col, a[:3], value)
+    # the paired table: the same differences, every sequence paired once
+    assert one["paired_columns"] == two["paired_columns"]
+    assert len(one["paired_rows"]) == len(two["paired_rows"]) > 0
+    for a, b in zip(one["paired_rows"], two["paired_rows"]):
+        assert [_close(x, y) for x, y in zip(a, b)] == [True] * len(a), (a, b)
+        assert b[one["paired_columns"].index("mse_n")] == N_TEST, b[:3]
     assert one["val"].keys() == two["val"].keys() and "val/skill_mse" in one["val"]
     for key, value in one["val"].items():
         assert _close(value, two["val"][key]), (key, value, two["val"][key])
