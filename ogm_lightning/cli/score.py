@@ -7,9 +7,9 @@ What is scored, and how it matches ``test``: :func:`ogm_lightning.evaluation.sco
 
 The tables are those of ``test`` (:func:`ogm_lightning.evaluation.result_tables`):
 ``metrics.csv`` / ``.md``, ``metrics_extra.*``, ``metrics_occupancy_flow.*``, ``metrics_paired.*``
-and ``curves.csv``, written to ``--out`` (default:
-the ``tables`` directory next to ``PRED_DIR``, where ``test`` writes them). The command's options
-are generated from :func:`score` and the :func:`score_predictions` options it forwards.
+(:mod:`ogm_lightning.evaluation.paired`) and ``curves.csv``, written to ``--out`` (default: the
+``tables`` directory next to ``PRED_DIR``, where ``test`` writes them). The command's options are
+generated from :func:`score` and the :func:`score_predictions` options it forwards.
 """
 
 from __future__ import annotations
