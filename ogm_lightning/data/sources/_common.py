@@ -96,7 +96,9 @@ def resolve_windows(window_lengths: Mapping[str, int] | None) -> dict[str, int]:
 
 class Recording:
     """A recording to import: a name, its frame count, a frame iterator factory and, when the
-    source knows them, the poses ``(num_frames, 3)`` of its grids (the format's ``poses``)."""
+    source knows them, the poses ``(num_frames, 3)`` of its grids (the format's ``poses``) and its
+    true flow ``(num_frames, 2, H, W)`` with its instance grids ``(num_frames, H, W)`` (the
+    format's ``flow`` and ``instances``, arrays or memory maps, given together)."""
 
     def __init__(
         self,
@@ -104,9 +106,12 @@ class Recording:
         num_frames: int,
         frames: Callable[[], Iterator[np.ndarray]],
         poses: np.ndarray | None = None,
+        flow: np.ndarray | None = None,
+        instances: np.ndarray | None = None,
     ) -> None:
         self.name, self.num_frames, self.frames = name, num_frames, frames
         self.poses = poses
+        self.flow, self.instances = flow, instances
 
 
 def write_sequences(
@@ -156,8 +161,11 @@ def write_windows(
             f"{lengths['train']} frames ({[r.name for r in recordings if split_names[r.name] == 'train'][:5]})"
         )
 
-    # poses are written when every recording has them (the manifest's "arrays")
+    # poses, flow and instances are written when every recording has them (the manifest's
+    # "arrays")
     with_poses = all(r.poses is not None for r in recordings)
+    with_flow = all(r.flow is not None and r.instances is not None for r in recordings)
+    names = ("poses",) * with_poses + ("flow", "instances") * with_flow
 
     def windows() -> Iterator[tuple[str, int, np.ndarray, dict[str, np.ndarray]]]:
         for rec, split, first, n in plan:
@@ -171,7 +179,8 @@ def write_windows(
                     continue
                 buf.append(frame)
                 if len(buf) == length:
-                    arrays = {"poses": rec.poses[k + 1 - length : k + 1]} if with_poses else {}
+                    window = slice(k + 1 - length, k + 1)
+                    arrays = {name: getattr(rec, name)[window] for name in names}
                     yield split, first + w, np.stack(buf), arrays
                     buf, w = [], w + 1
                     if w == n:
@@ -182,8 +191,8 @@ def write_windows(
         "recordings": {r.name: split_names[r.name] for r in recordings},
         **writer_kw.pop("extra", {}),
     }
-    if with_poses:
-        writer_kw["arrays"] = ("poses",)
+    if names:
+        writer_kw["arrays"] = names
     return write_sequences(out_dir, shapes, windows(), seed=None, extra=extra, **writer_kw)
 
 

@@ -12,7 +12,9 @@ Per log folder ``<log_id>/``:
   the mean origin of ``up_lidar`` and ``down_lidar``;
 * ``annotations.feather`` (Sensor dataset only): ``timestamp_ns, track_uuid, category, length_m,
   width_m, height_m, qw, qx, qy, qz, tx_m, ty_m, tz_m, num_interior_pts``: ego-frame cuboids (centre,
-  size, rotation) at the sweep timestamps. Without it the log has no semantics.
+  size, rotation) at the sweep timestamps; ``track_uuid`` is the box's track id
+  (:attr:`~ogm_lightning.data.sources.driving.Sweep.tracks`). Without it the log has no
+  semantics.
 
 ``ROOT`` may hold split folders (``train/``, ``val/``, ``test/``) of logs, be one split folder, or
 be one log folder.
@@ -54,6 +56,7 @@ timestamps in the published logs)."""
 _POSE_COLUMNS = ("timestamp_ns", "qw", "qx", "qy", "qz", "tx_m", "ty_m", "tz_m")
 _BOX_COLUMNS = (
     "timestamp_ns",
+    "track_uuid",
     "category",
     "length_m",
     "width_m",
@@ -146,7 +149,7 @@ class AV2Log(DrivingScene):
         self.name = self.log_dir.name
         self.where = str(self.log_dir)
         self.class_map = dict(class_map)
-        self.annotated = (self.log_dir / "annotations.feather").is_file()
+        self.annotated = self.tracked = (self.log_dir / "annotations.feather").is_file()
         lidar = self.log_dir / "sensors" / "lidar"
         files = sorted(lidar.glob("*.feather")) if lidar.is_dir() else []
         stamps = []
@@ -189,7 +192,7 @@ class AV2Log(DrivingScene):
         sensor = np.array(
             [[c["tx_m"][i], c["ty_m"][i], c["tz_m"][i]] for i in lidars], dtype=np.float64
         ).mean(axis=0)
-        boxes: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        boxes: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
         if self.annotated:
             ann_path = self.log_dir / "annotations.feather"
             a = read_feather_columns(ann_path, _BOX_COLUMNS)
@@ -206,11 +209,12 @@ class AV2Log(DrivingScene):
             with_rider = ridden(arr, cats, a["timestamp_ns"], card["riders"])
             for device, cls in card["unridden"].items():
                 codes[(cats == device) & ~with_rider] = LABEL_CODES[cls]
+            uuids = np.asarray(a["track_uuid"]).astype(str)
             ts = a["timestamp_ns"].astype(np.int64)
             order = np.argsort(ts, kind="stable")
             stamps, first = np.unique(ts[order], return_index=True)
             for t, rows in zip(stamps, np.split(order, first[1:])):
-                boxes[int(t)] = (arr[rows], codes[rows])
+                boxes[int(t)] = (arr[rows], codes[rows], uuids[rows])
         self._cache = {"poses": p, "pose_path": pose_path, "sensor": sensor, "boxes": boxes}
         return self._cache
 
@@ -238,8 +242,17 @@ class AV2Log(DrivingScene):
             path, ts = self._files[i], int(self._stamps[i])
             cols = read_feather_columns(path, ("x", "y", "z"))
             pts = np.stack([cols["x"], cols["y"], cols["z"]], axis=1).astype(np.float64)
-            boxes, codes = tab["boxes"].get(ts, (np.zeros((0, 7)), np.zeros(0, np.int8)))
-            yield Sweep(pts, tab["sensor"], self._pose(ts), boxes, codes, str(path))
+            none = (np.zeros((0, 7)), np.zeros(0, np.int8), np.zeros(0, str))
+            boxes, codes, tracks = tab["boxes"].get(ts, none)
+            yield Sweep(
+                pts,
+                tab["sensor"],
+                self._pose(ts),
+                boxes,
+                codes,
+                str(path),
+                tracks=tracks if self.annotated else None,
+            )
 
 
 def find_av2_logs(root: str | os.PathLike) -> list[Path]:

@@ -5,7 +5,9 @@ frame rate, and the resumable, parallel conversion into an evidential data set
 
 A reader turns its format into :class:`DrivingScene` objects (picklable, cheap until read). Each
 scene yields :class:`Sweep` records: the returns of one LiDAR sweep in the ego frame, the LiDAR
-origin, the ego pose in the world, and the ego-frame boxes with their class codes.
+origin, the ego pose in the world, and the ego-frame boxes with their class codes and, where the
+format tracks its objects, their track ids (the true flow of ``convert_scenes(flow=True)``,
+:mod:`.box_flow`).
 
 Each reader module registers its source with one :class:`DrivingSource` record
 (:func:`register_source`): its name, reader, default version, one-line help and data card. The
@@ -84,6 +86,10 @@ class Sweep:
         where: the file the sweep came from (for messages).
         codes: ``(N,)`` int8 class codes of the returns themselves, for a source that labels
             returns instead of boxes (then ``boxes`` are not used); ``None`` otherwise.
+        tracks: ``(M,)`` str track ids of the boxes, the same for one object in every sweep of
+            the scene and unique within a sweep (nuScenes ``instance_token``, Argoverse 2
+            ``track_uuid``, Waymo ``key.laser_object_id``, KITTI the tracklet's index); ``None``
+            for a source without box tracks.
     """
 
     points: np.ndarray
@@ -93,16 +99,19 @@ class Sweep:
     classes: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int8))
     where: str = ""
     codes: np.ndarray | None = None
+    tracks: np.ndarray | None = None
 
 
 class DrivingScene:
-    """A scene (log, segment, drive) of a source: a name, whether it has boxes, sweep times and
-    sweeps. Subclasses implement :meth:`times` and :meth:`sweeps`; they must pickle cheaply
-    (paths and small tables), since worker processes read them."""
+    """A scene (log, segment, drive) of a source: a name, whether it has boxes, whether its boxes
+    carry track ids (:attr:`Sweep.tracks`), sweep times and sweeps. Subclasses implement
+    :meth:`times` and :meth:`sweeps`; they must pickle cheaply (paths and small tables), since
+    worker processes read them."""
 
     name: str
     where: str
     annotated: bool
+    tracked: bool = False
 
     def times(self) -> np.ndarray:
         """Sweep times ``(S,)`` in seconds, in the order of the sweeps."""

@@ -8,6 +8,10 @@ conversion restarts with the scenes that have no part yet; the parts are then cu
 by the one writing path of every importer (atomic: the data set appears complete or not at all)
 and removed. Parts made with other options are discarded. Memory holds one sweep per worker and
 one window in the writer, whatever the number of scenes.
+
+With ``flow=True`` the parts also hold the true backward flow and instance grids of every frame,
+from the scenes' tracked boxes (:mod:`.box_flow`), and the data set has the format's optional
+``flow`` and ``instances`` arrays.
 """
 
 from __future__ import annotations
@@ -34,6 +38,7 @@ from ogm_lightning.data.sources._common import (
     resolve_windows,
     write_windows,
 )
+from ogm_lightning.data.sources.box_flow import BoxFlow
 from ogm_lightning.data.sources.driving import (
     MAX_BOX_SIZE,
     MAX_EGO_SPEED,
@@ -103,6 +108,7 @@ class _Options:
     z_limits: tuple[float, float]
     semantics: bool
     fuser: dict[str, Any]
+    flow: bool = False
 
 
 def _check_sweep(sw: Sweep) -> None:
@@ -178,6 +184,7 @@ def _convert_scene(job: tuple[DrivingScene, _Options, str]) -> dict[str, Any]:
     records = []
     stem = _part_name(scene.name)
     h, w = EvidentialFuser(**opts.fuser).grid_shape
+    box_flow = BoxFlow(opts.fuser["grid_size"], opts.fuser["cell_size"], where=scene.where)
     for k, seg in enumerate(segs):
         rec = scene.name if len(segs) == 1 else f"{scene.name}#{k}"
         fuser = EvidentialFuser(**opts.fuser)
@@ -186,6 +193,19 @@ def _convert_scene(job: tuple[DrivingScene, _Options, str]) -> dict[str, Any]:
         arr = np.lib.format.open_memmap(
             tmp, mode="w+", dtype=np.uint8, shape=(len(seg), len(CHANNELS), h, w)
         )
+        objects: dict[str, tuple[Path, Path, np.ndarray]] = {}
+        if opts.flow:
+            for name, dtype, shape in (
+                ("flow", np.float16, (len(seg), 2, h, w)),
+                ("instances", np.uint16, (len(seg), h, w)),
+            ):
+                part = parts_dir / f"{stem}.{k}.{name}.tmp.npy"
+                objects[name] = (
+                    part,
+                    parts_dir / f"{stem}.{k}.{name}.npy",
+                    np.lib.format.open_memmap(part, mode="w+", dtype=dtype, shape=shape),
+                )
+            box_flow.start_recording()
         prev: tuple[float, np.ndarray] | None = None
         poses = np.empty((len(seg), 3))
         for j, sw in enumerate(scene.sweeps([int(i) for i in seg])):
@@ -200,14 +220,22 @@ def _convert_scene(job: tuple[DrivingScene, _Options, str]) -> dict[str, Any]:
             prev = (t, sw.ego_pose)
             arr[j] = fuse_sweep(fuser, sw, opts)
             poses[j] = grid_pose(sw)
+            if opts.flow:
+                flow, instances = box_flow(sw, poses[j])
+                objects["flow"][2][j] = flow
+                objects["instances"][2][j] = instances
         arr.flush()
         del arr
         os.replace(tmp, final)
         poses_file = parts_dir / f"{stem}.{k}.poses.npy"
         np.save(poses_file, poses)
-        records.append(
-            {"name": rec, "frames": len(seg), "file": final.name, "poses": poses_file.name}
-        )
+        record = {"name": rec, "frames": len(seg), "file": final.name, "poses": poses_file.name}
+        for name, (part, done, values) in objects.items():
+            values.flush()
+            os.replace(part, done)
+            record[name] = done.name
+        objects.clear()
+        records.append(record)
     index = {"scene": scene.name, "records": records}
     tmp = parts_dir / f"{stem}.json.tmp"
     tmp.write_text(json.dumps(index))
@@ -250,6 +278,7 @@ def convert_scenes(
     seed: int = 0,
     fusion: FusionOptions = DEFAULT_FUSION,
     ego_footprint: tuple[float, float] | None | Literal["card"] = "card",
+    flow: bool = False,
     workers: int | None = None,
     progress: bool = True,
     overwrite: bool = False,
@@ -262,7 +291,9 @@ def convert_scenes(
     each recording, never across recordings; ``skip_frames`` frames at the start of each
     recording are fused but not written (history for the first window). The manifest's
     ``extra.data_card`` records the source, version, scenes, frame rate, class map, ego vehicle, z
-    limits and the licence note.
+    limits and the licence note. With ``flow`` the data set also holds the true backward flow and
+    the instance grids of the tracked boxes (the format's ``flow`` and ``instances``,
+    :mod:`~ogm_lightning.data.sources.box_flow`), and the manifest's ``arrays`` names them.
 
     Args:
         scenes: the scenes to convert (from a reader).
@@ -280,6 +311,9 @@ def convert_scenes(
         fusion: frame rate, grid and fusion settings.
         ego_footprint: ``[length, width]`` metres painted as the ego vehicle; ``card`` (default)
             uses the source's vehicle, ``null`` paints none.
+        flow: also write the true backward flow and instance grids of the annotated boxes'
+            tracks (nuscenes, av2, waymo, kitti with annotations; off by default: they add
+            0.86 times the grids' bytes).
         workers: worker processes (default ``min(cpu_count, 8)``; 0 or 1 converts in-process).
         progress: show a progress bar with ETA.
         overwrite: replace an existing ``out_dir``.
@@ -303,6 +337,16 @@ def convert_scenes(
             "without); convert annotated and unannotated scenes into separate data sets"
         )
     semantics = all(annotated)
+    if flow:
+        untracked = [s for s in scenes if not (s.annotated and s.tracked)]
+        if untracked:
+            s = untracked[0]
+            what = "no box annotations" if not s.annotated else "no box tracks"
+            raise DataError(
+                f"{s.where}: {what}, so no true flow ({len(untracked)} such scenes of source "
+                f"{source!r}); the flow is made from tracked boxes (nuscenes, av2, waymo, kitti "
+                "with annotations): convert without flow"
+            )
     z_limits = fusion.z_limits
     zl = tuple(card["z_limits_m"]) if z_limits is None else tuple(float(v) for v in z_limits)
     if len(zl) != 2 or not zl[0] < zl[1]:
@@ -314,7 +358,9 @@ def convert_scenes(
     EvidentialFuser(**fuser_kw)  # type: ignore[arg-type]  # check the options before any work
     lengths = resolve_windows(window_lengths)
     splits = assign_splits(names, split_of=split_of, fractions=fractions, seed=seed)
-    opts = _Options(float(fusion.frame_interval), (float(zl[0]), float(zl[1])), semantics, fuser_kw)
+    opts = _Options(
+        float(fusion.frame_interval), (float(zl[0]), float(zl[1])), semantics, fuser_kw, bool(flow)
+    )
     params = {
         "source": source,
         "root": [str(Path(r).resolve()) for r in roots],
@@ -322,6 +368,7 @@ def convert_scenes(
         "options": {**fuser_kw, "frame_interval": opts.frame_interval, "z_limits": list(zl)},
         "semantics": semantics,
         "class_map": dict(class_map),
+        "flow": bool(flow),
     }
     # the format version too: part files of an older format are not reused
     keyed = {**params, "format_version": FORMAT_VERSION}
@@ -358,7 +405,12 @@ def convert_scenes(
         for r in index["records"]:
             frames = _frames_of(parts / r["file"])
             poses = np.load(parts / r["poses"])
-            recordings.append(Recording(r["name"], int(r["frames"]), frames, poses))
+            objects = {
+                name: np.load(parts / r[name], mmap_mode="r")
+                for name in ("flow", "instances")
+                if flow
+            }
+            recordings.append(Recording(r["name"], int(r["frames"]), frames, poses, **objects))
             split_names[r["name"]] = splits[s.name]
     data_card = {
         "source": source,
@@ -386,7 +438,12 @@ def convert_scenes(
         cell_size=fusion.cell_size,
         generator={
             "name": f"import:{source}",
-            "params": {**fuser_kw, "skip_frames": skip_frames, "z_limits": list(zl)},
+            "params": {
+                **fuser_kw,
+                "skip_frames": skip_frames,
+                "z_limits": list(zl),
+                "flow": bool(flow),
+            },
             "sources": [str(r) for r in roots],
         },
         semantic_available=semantics,

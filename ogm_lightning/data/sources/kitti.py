@@ -13,7 +13,9 @@ Per drive folder:
   points to Velodyne points;
 * ``tracklet_labels.xml`` (where present): boost-serialised tracklets, each with ``objectType``,
   ``h``, ``w``, ``l``, ``first_frame`` and per frame a pose ``tx, ty, tz`` (centre of the box's
-  bottom face, Velodyne frame) and ``rz`` (yaw). Without it the drive has no semantics.
+  bottom face, Velodyne frame) and ``rz`` (yaw); a box's track id
+  (:attr:`~ogm_lightning.data.sources.driving.Sweep.tracks`) is its tracklet's index in the file.
+  Without it the drive has no semantics.
 
 Files are paired by frame number (the file stem; line ``n`` of ``timestamps.txt`` for frame ``n``):
 a frame dropped by the recording (no ``.bin``, a blank timestamp line) is a gap in the sweep times.
@@ -98,8 +100,9 @@ def _read_calib(path: Path) -> np.ndarray:
 
 def _read_tracklets(
     path: Path, class_map: Mapping[str, str]
-) -> dict[int, tuple[list[list[float]], list[str]]]:
-    """Frame → (boxes ``(cx, cy, cz, l, w, h, yaw)``, categories) of ``tracklet_labels.xml``."""
+) -> dict[int, tuple[list[list[float]], list[str], list[str]]]:
+    """Frame → (boxes ``(cx, cy, cz, l, w, h, yaw)``, categories, track ids: the tracklets'
+    indices) of ``tracklet_labels.xml``."""
     try:
         tree = ET.parse(path)
     except (ET.ParseError, OSError) as e:
@@ -107,7 +110,7 @@ def _read_tracklets(
     tracklets = tree.getroot().find("tracklets")
     if tracklets is None:
         raise DataError(f"{path}: no <tracklets> element")
-    frames: dict[int, tuple[list[list[float]], list[str]]] = {}
+    frames: dict[int, tuple[list[list[float]], list[str], list[str]]] = {}
     for n, item in enumerate(tracklets.findall("item")):
 
         def num(node: ET.Element, tag: str, n: int = n) -> float:
@@ -123,10 +126,11 @@ def _read_tracklets(
         poses = item.find("poses")
         for k, pose in enumerate([] if poses is None else poses.findall("item")):
             tx, ty, tz, rz = (num(pose, tag) for tag in ("tx", "ty", "tz", "rz"))
-            boxes, cats = frames.setdefault(first + k, ([], []))
+            boxes, cats, ids = frames.setdefault(first + k, ([], [], []))
             boxes.append([tx, ty, tz + h / 2, length, w, h, rz])
             cats.append(kind)
-    cats_all = sorted({c for _, cs in frames.values() for c in cs})
+            ids.append(str(n))
+    cats_all = sorted({c for _, cs, _ in frames.values() for c in cs})
     class_codes(cats_all, class_map, where=str(path))  # unknown types: one error naming them
     return frames
 
@@ -149,7 +153,7 @@ class KittiDrive(DrivingScene):
         self.name = self.drive.name
         self.where = str(self.drive / "velodyne_points" / "timestamps.txt")  # the sweep times
         self.class_map = dict(class_map)
-        self.annotated = (self.drive / "tracklet_labels.xml").is_file()
+        self.annotated = self.tracked = (self.drive / "tracklet_labels.xml").is_file()
         data = self.drive / "velodyne_points" / "data"
         bins = sorted(data.glob("*.bin")) if data.is_dir() else []
         if not bins:
@@ -230,7 +234,7 @@ class KittiDrive(DrivingScene):
                 )
             raw = np.fromfile(path, dtype="<f4")
             frame = self._frames[i]
-            boxes, cats = tab["tracks"].get(frame, ([], []))
+            boxes, cats, ids = tab["tracks"].get(frame, ([], [], []))
             codes = class_codes(cats, self.class_map, where=str(self.drive / "tracklet_labels.xml"))
             yield Sweep(
                 raw.reshape(-1, 4)[:, :3].astype(np.float64),
@@ -239,6 +243,7 @@ class KittiDrive(DrivingScene):
                 np.array(boxes, dtype=np.float64).reshape(-1, 7),
                 codes,
                 str(path),
+                tracks=np.array(ids, dtype=str) if self.annotated else None,
             )
 
 

@@ -18,7 +18,9 @@ directly. What is read:
   :data:`MAX_ANNOTATION_GAP` seconds apart; the class is ``instance`` → ``category.name`` through
   the class map, except that an annotation with the attribute ``cycle.without_rider``
   (``attribute.json``, where the version has it) takes the class of the card's ``unridden`` entry
-  for its category (a parked bicycle is ``static``). Times are ``timestamp`` microseconds.
+  for its category (a parked bicycle is ``static``). Times are ``timestamp`` microseconds. A
+  box's track id (:attr:`~ogm_lightning.data.sources.driving.Sweep.tracks`) is its
+  ``instance_token``.
 """
 
 from __future__ import annotations
@@ -109,7 +111,8 @@ def _numbers(value: Any, n: int, where: str) -> np.ndarray:
 
 
 class NuScenesScene(DrivingScene):
-    """One nuScenes scene: its LIDAR_TOP sweeps (files, times, poses) and instance tracks."""
+    """One nuScenes scene: its LIDAR_TOP sweeps (files, times, poses) and instance tracks
+    (``tracks[i]``: the annotations of the instance ``instances[i]``)."""
 
     def __init__(
         self,
@@ -119,9 +122,11 @@ class NuScenesScene(DrivingScene):
         sweeps: list[tuple[str, int, np.ndarray, np.ndarray]],
         tracks: list[list[tuple[float, np.ndarray, np.ndarray, np.ndarray, int]]],
         annotated: bool,
+        instances: Sequence[str],
     ) -> None:
         self.name, self.where, self.root = name, where, root
         self._sweeps = sweeps  # (filename, timestamp µs, world_from_ego, ego_from_sensor)
+        self._instances = np.array([str(i) for i in instances], dtype=str)
         # Annotations of all instances, by instance then time: (A,) times, (A, 3) centres,
         # (A, 3) sizes l, w, h, (A, 4) quaternions, (A,) codes; instance i holds rows
         # first[i] : first[i + 1].
@@ -134,17 +139,19 @@ class NuScenesScene(DrivingScene):
         self._first = np.concatenate([[0], np.cumsum([len(anns) for anns in tracks])]).astype(
             np.int64
         )
-        self.annotated = annotated
+        self.annotated = self.tracked = annotated
 
     def times(self) -> np.ndarray:
         return np.array([ts for _, ts, _, _ in self._sweeps], dtype=np.float64) * 1e-6
 
-    def boxes_at(self, t: float, world_from_ego: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Ego-frame boxes ``(M, 7)`` and codes at time ``t`` s (interpolated, module docstring),
-        for all instances at once."""
+    def boxes_at(
+        self, t: float, world_from_ego: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Ego-frame boxes ``(M, 7)``, their codes ``(M,)`` and instance tokens ``(M,)`` at time
+        ``t`` s (interpolated, module docstring), for all instances at once."""
         first, last = self._first[:-1], self._first[1:] - 1
         if not len(first):
-            return np.zeros((0, 7)), np.zeros(0, np.int8)
+            return np.zeros((0, 7)), np.zeros(0, np.int8), np.zeros(0, str)
         tt = self._t
         # the last annotation at or before t, per instance (times increase within an instance;
         # instances follow each other, so a search of the instance's own offset time finds it)
@@ -169,7 +176,8 @@ class NuScenesScene(DrivingScene):
         rot = ego_from_world[:3, :3] @ quaternion_matrices(q, where=f"{self.where} box")
         centre = centre @ ego_from_world[:3, :3].T + ego_from_world[:3, 3]
         yaw = np.arctan2(rot[:, 1, 0], rot[:, 0, 0])
-        return np.concatenate([centre, size, yaw[:, None]], axis=1), self._code[k]
+        boxes = np.concatenate([centre, size, yaw[:, None]], axis=1)
+        return boxes, self._code[k], self._instances[ok]
 
     def sweeps(self, indices: Sequence[int]) -> Iterator[Sweep]:
         for i in indices:
@@ -185,12 +193,20 @@ class NuScenesScene(DrivingScene):
                 )
             raw = np.fromfile(path, dtype="<f4").reshape(-1, 5)
             pts = transform_points(ego_from_sensor, raw[:, :3])
-            boxes, codes = (
+            boxes, codes, tracks = (
                 self.boxes_at(ts * 1e-6, world_from_ego)
                 if self.annotated
-                else (np.zeros((0, 7)), np.zeros(0, np.int8))
+                else (np.zeros((0, 7)), np.zeros(0, np.int8), None)
             )
-            yield Sweep(pts, ego_from_sensor[:3, 3].copy(), world_from_ego, boxes, codes, str(path))
+            yield Sweep(
+                pts,
+                ego_from_sensor[:3, 3].copy(),
+                world_from_ego,
+                boxes,
+                codes,
+                str(path),
+                tracks=tracks,
+            )
 
 
 def read_nuscenes(
@@ -338,7 +354,7 @@ def read_nuscenes(
             )
         annotated = bool(t["sample_annotation"])
         chain = f"{where['sample_data']} ({channel} chain of scene {name!r})"
-        out.append(NuScenesScene(name, chain, root, sweeps, tracks, annotated))
+        out.append(NuScenesScene(name, chain, root, sweeps, tracks, annotated, list(per_instance)))
     return out
 
 

@@ -15,6 +15,8 @@ segment is ``<component>/<segment_context_name>.parquet``. Columns read:
 * ``vehicle_pose``: ``key.frame_timestamp_micros``,
   ``[VehiclePoseComponent].world_from_vehicle.transform`` (16 numbers, row-major);
 * ``lidar_box`` (absent in unlabelled segments): ``key.frame_timestamp_micros``,
+  ``key.laser_object_id`` (the box's track id,
+  :attr:`~ogm_lightning.data.sources.driving.Sweep.tracks`),
   ``[LiDARBoxComponent].box.center.{x,y,z}``, ``.box.size.{x,y,z}`` (length, width, height),
   ``.box.heading``, ``[LiDARBoxComponent].type`` (1 vehicle, 2 pedestrian, 3 sign, 4 cyclist, 0
   unknown), in the vehicle frame of the frame.
@@ -65,6 +67,7 @@ WAYMO_TYPES = {
 TOP = 1
 _TS = "key.frame_timestamp_micros"
 _LASER = "key.laser_name"
+_OBJECT = "key.laser_object_id"
 _RI = "[LiDARComponent].range_image_return1"
 _CAL = "[LiDARCalibrationComponent]"
 _POSE = "[VehiclePoseComponent].world_from_vehicle.transform"
@@ -188,6 +191,7 @@ class WaymoSegment(DrivingScene):
         self.lidar_path = self.split_dir / "lidar" / f"{context}.parquet"
         self.where = str(self.lidar_path)
         self.annotated = (self.split_dir / "lidar_box" / f"{context}.parquet").is_file()
+        self.tracked = self.annotated
         self._index: dict[str, Any] | None = None
 
     def _lidar_index(self) -> dict[str, Any]:
@@ -261,12 +265,12 @@ class WaymoSegment(DrivingScene):
         mats = t.column(_POSE).to_pylist()
         return {int(s): _matrix(m, f"{path} row {i}") for i, (s, m) in enumerate(zip(ts, mats))}
 
-    def _boxes(self) -> dict[int, tuple[np.ndarray, np.ndarray]]:
+    def _boxes(self) -> dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]]:
         if not self.annotated:
             return {}
         path = self.split_dir / "lidar_box" / f"{self.name}.parquet"
         cols = (
-            [_TS]
+            [_TS, _OBJECT]
             + [
                 f"{_BOX}.box.{a}"
                 for a in (
@@ -282,14 +286,15 @@ class WaymoSegment(DrivingScene):
             + [f"{_BOX}.type"]
         )
         t = _load(_read(path, cols), path, cols)
-        arr = np.stack([t.column(c).to_numpy().astype(np.float64) for c in cols[1:8]], axis=1)
+        arr = np.stack([t.column(c).to_numpy().astype(np.float64) for c in cols[2:9]], axis=1)
         types = t.column(f"{_BOX}.type").to_numpy().astype(np.int64)
         bad = sorted({int(v) for v in types if int(v) not in WAYMO_TYPES})
         if bad:
             raise DataError(f"{path}: unknown box types {bad}; expected {WAYMO_TYPES}")
         codes = class_codes([WAYMO_TYPES[int(v)] for v in types], self.class_map, where=str(path))
+        ids = np.asarray(t.column(_OBJECT).to_pylist()).astype(str)
         ts = t.column(_TS).to_numpy().astype(np.int64)
-        return {int(s): (arr[ts == s], codes[ts == s]) for s in np.unique(ts)}
+        return {int(s): (arr[ts == s], codes[ts == s], ids[ts == s]) for s in np.unique(ts)}
 
     def sweeps(self, indices: Sequence[int]) -> Iterator[Sweep]:
 
@@ -329,7 +334,7 @@ class WaymoSegment(DrivingScene):
                 raise DataError(f"{pose_path}: no vehicle pose at {ts} µs")
             pose = poses[ts]
             check_ego_rotation(pose[:3, :3], where=f"{pose_path} at {ts} µs")
-            b, c = boxes.get(ts, (np.zeros((0, 7)), np.zeros(0, np.int8)))
+            b, c, tracks = boxes.get(ts, (np.zeros((0, 7)), np.zeros(0, np.int8), np.zeros(0, str)))
             pixel_pose = None
             if pixel is not None:
                 if ts not in pixel[1]:
@@ -355,7 +360,15 @@ class WaymoSegment(DrivingScene):
                     )
                 pixel_pose = pvals.reshape(pshape)
             pts = range_image_points(image, extrinsic, inc, pixel_pose, pose)
-            yield Sweep(pts, extrinsic[:3, 3].copy(), pose, b, c, where)
+            yield Sweep(
+                pts,
+                extrinsic[:3, 3].copy(),
+                pose,
+                b,
+                c,
+                where,
+                tracks=tracks if self.annotated else None,
+            )
 
 
 def _split_dirs(root: Path) -> list[Path]:
