@@ -76,7 +76,9 @@ Every importer takes ``ego_footprint=(length, width)`` in metres (default
 and writes it to the manifest's ``ego`` field; ``points`` also paints it into the grids.
 
 Driving sources (``nuscenes``, ``av2``, ``waymo``, ``kitti``) are registered next to their readers
-(:class:`DrivingSource` records in :data:`SOURCES`) and converted by :func:`import_driving`.
+(:class:`DrivingSource` records in :data:`SOURCES`) and converted by :func:`import_driving`; with
+``flow=True`` they also write the true flow and instance grids of their box tracks
+(:mod:`~ogm_lightning.data.sources.box_flow`).
 
 Layout: :mod:`~ogm_lightning.data.sources.points`, :mod:`~ogm_lightning.data.sources.ogm`,
 :mod:`~ogm_lightning.data.sources.arrays`, the driving readers and their shared path
