@@ -178,6 +178,7 @@ def build_network(
     output_resample: str = "bilinear",
     future_poses: bool = False,
     cell_size: float = 1 / 3,
+    object_flow: bool = True,
 ) -> Rollout:
     """Instantiate the predictor: call ``backbone`` with the task's keywords.
 
@@ -196,6 +197,8 @@ def build_network(
         future_poses: the warp moves by the future ego poses of the batch (a planner's intent)
             instead of the motion extrapolated from the context poses; off by default.
         cell_size: metres per grid cell, to turn poses into cell motion.
+        object_flow: the warp learns a per-cell object flow on top of the ego motion; ``False``
+            moves by the ego motion alone and learns only the correction.
 
     Raises:
         ConfigError: an input channel that no head predicts (the rollout feeds predictions back),
@@ -228,6 +231,7 @@ def build_network(
         resample=output_resample,
         future_poses=future_poses,
         cell_size=cell_size,
+        object_flow=object_flow,
     )
     net = backbone(
         in_channels=len(input_channels),

@@ -238,6 +238,9 @@ class OutputMode(nn.Module):
         future_poses: ``warp`` moves by the batch's future ego poses (a planner's intent) instead
             of the context poses extrapolated at constant velocity and yaw rate. Off by default;
             a run using it must say so.
+        object_flow: ``warp`` learns a per-cell object flow on top of the ego motion (the
+            default); ``False`` moves the anchor by the ego motion alone, and only the bounded
+            correction is learned (no flow head).
         cell_size: metres per cell, the unit of the poses to cells.
         max_yaw: bound of the learned ego yaw increment in radians per step.
     """
@@ -254,6 +257,7 @@ class OutputMode(nn.Module):
         future_poses: bool = False,
         cell_size: float = 1 / 3,
         max_yaw: float = 0.1,
+        object_flow: bool = True,
     ) -> None:
         super().__init__()
         if mode not in OUTPUT_MODES:
@@ -272,6 +276,7 @@ class OutputMode(nn.Module):
         self.mode, self.bound, self.max_flow = mode, bound, float(max_flow)
         self.resample, self.future_poses = resample, bool(future_poses)
         self.cell_size, self.max_yaw = float(cell_size), float(max_yaw)
+        self.object_flow = bool(object_flow)
         self.activations = list(activations)
         self.head_channels = [list(c) for c in head_channels]
         self.anchor_index = int(anchor_index)
@@ -279,8 +284,10 @@ class OutputMode(nn.Module):
     @property
     def extra_channels(self) -> list[int]:
         """Channels of the extra heads this mode needs after the configured ones (warp: the object
-        flow, 2, and the ego increment, 3)."""
-        return [2, 3] if self.mode == "warp" else []
+        flow, 2, unless ``object_flow`` is off, and the ego increment, 3)."""
+        if self.mode != "warp":
+            return []
+        return [2, 3] if self.object_flow else [3]
 
     @property
     def anchored(self) -> bool:
@@ -369,9 +376,12 @@ class OutputMode(nn.Module):
         """
         n = len(self.activations)
         self._check_raw(raw)
-        f = self.flow(raw[n])
-        e = ego if ego is not None else self.ego_increment(raw[n + 1])
-        b, _, h, w = f.shape
+        b, _, h, w = base.anchor.shape
+        if self.object_flow:
+            f = self.flow(raw[n])
+        else:
+            f = base.anchor.new_zeros(b, 2, h, w)
+        e = ego if ego is not None else self.ego_increment(raw[-1])
         pos = _positions(b, h, w, f)
         lin_e = e[0]
         carried = _sample_field(base.objects, map_points(e, pos - f, h, w))
@@ -469,9 +479,11 @@ def build_output_mode(
     resample: str = "bilinear",
     future_poses: bool = False,
     cell_size: float = 1 / 3,
+    object_flow: bool = True,
 ) -> OutputMode:
     """The :class:`OutputMode` of heads with these activations and channel names (``bound``,
-    ``max_flow``, ``resample``, ``future_poses``, ``cell_size``: see :class:`OutputMode`).
+    ``max_flow``, ``resample``, ``future_poses``, ``cell_size``, ``object_flow``: see
+    :class:`OutputMode`).
 
     Raises:
         ConfigError: unknown ``mode`` / ``bound`` (listing the valid ones), or an anchored mode
@@ -489,4 +501,5 @@ def build_output_mode(
     return OutputMode(
         mode, activations, head_channels, index, bound=bound, max_flow=max_flow,
         resample=resample, future_poses=future_poses, cell_size=cell_size,
+        object_flow=object_flow,
     )  # fmt: skip

@@ -95,6 +95,9 @@ class OGMTask(L.LightningModule):
         future_poses: the warp moves by the batch's future ego poses (a planner's intent)
             instead of the motion extrapolated from the context poses. Off by default; a run
             that sets it sees the future and must be labelled so in every table.
+        object_flow: the warp learns a per-cell object flow on top of the ego motion (default);
+            ``False`` moves the last observed frame by the ego motion alone and learns only the
+            bounded correction (docs/output_modes.md).
         divergence_factor: stop training when the loss stays above this multiple of its
             starting level (``None``: off); docs/reliability.md.
         output_band: stop training when a raw head output leaves ``[−band, band]``.
@@ -122,6 +125,7 @@ class OGMTask(L.LightningModule):
         output_bound: str = "gated",
         output_resample: str = "bilinear",
         future_poses: bool = False,
+        object_flow: bool = True,
         divergence_factor: float | None = 20.0,
         output_band: float | None = 1e4,
     ) -> None:
@@ -167,6 +171,7 @@ class OGMTask(L.LightningModule):
             output_bound=output_bound,
             output_resample=output_resample,
             future_poses=future_poses,
+            object_flow=object_flow,
         )
         self.output, self.output_bound = output, output_bound
         self.future_poses = future_poses

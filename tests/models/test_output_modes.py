@@ -311,3 +311,27 @@ def test_poses_of_the_wrong_shape_are_refused():
     with pytest.raises(ShapeError, match="future_poses"):
         net(_frames(), 5, poses=torch.zeros(2, 6, 3))
     assert extrapolate_poses(torch.zeros(2, 5, 3), 5).shape == (2, 5, 3)
+
+
+def test_without_object_flow_the_warp_moves_by_the_ego_motion_alone():
+    """``object_flow=False``: no flow head; however the remaining heads are set, every future
+    frame is the ego-motion baseline moved by the poses, plus only the correction."""
+    frames = _with_ego_box(_frames())
+    poses = _driving_poses(2, frames.shape[1])
+    net = build_network(
+        SMALL, ["occupancy"], ["occupancy"], [HeadSpec(1)], output="warp", object_flow=False
+    )
+    with_flow = build_network(SMALL, ["occupancy"], ["occupancy"], [HeadSpec(1)], output="warp")
+    assert len(net.heads.heads) == len(with_flow.heads.heads) - 1  # correction + ego head
+    torch.manual_seed(0)
+    torch.nn.init.normal_(net.heads.heads[1].net[-1].weight, std=0.5)  # the ego head: unused
+    with torch.no_grad():
+        pred = net(frames, 5, poses=poses)
+    ref = ego_motion_baseline(frames[:, :5], 5, poses=poses, mode="bilinear", channels=["occupancy"])
+    torch.testing.assert_close(pred[:, 4:], ref, rtol=0, atol=1e-4)
+    with torch.no_grad():
+        with_flow(frames, 5, poses=poses)  # untrained: the ego motion's displacement
+    torch.testing.assert_close(net.warp_flow, with_flow.warp_flow, rtol=0, atol=1e-5)
+    torch.nn.init.normal_(net.heads.heads[0].net[-1].weight, std=0.5)  # the correction acts
+    with torch.no_grad():
+        assert (net(frames, 5, poses=poses)[:, 4:] - ref).abs().max() > 0.05
