@@ -28,7 +28,8 @@ model:
     - name: occupancy
       channels: [occupancy]
       activation: identity
-      loss: l1
+      loss: l2
+      class_balance: 0.9999997
   sampling:
     mode: linear
     start: 0.0
@@ -37,6 +38,7 @@ model:
   output: warp
   output_bound: gated
   output_resample: nearest
+  object_flow: false
   lr: 0.0003
   lr_decay: 0.977
   loss_frames: all

@@ -41,6 +41,7 @@ from ogm_lightning.models.factory import (
 )
 from ogm_lightning.training import rng_state
 from ogm_lightning.training.divergence import DivergenceGuard
+from ogm_lightning.training.flow_supervision import check_flow_supervision, flow_epe_loss
 from ogm_lightning.training.head_config import Heads
 from ogm_lightning.training.loggers import log_table
 from ogm_lightning.training.nonfinite import NonFiniteGuard
@@ -98,6 +99,11 @@ class OGMTask(L.LightningModule):
         object_flow: the warp learns a per-cell object flow on top of the ego motion (default);
             ``False`` moves the last observed frame by the ego motion alone and learns only the
             bounded correction (docs/output_modes.md).
+        flow_loss: weight of the mean end-point error of the warp's per-step flow against the
+            batch's true flow on the target's occupied cells
+            (:func:`~ogm_lightning.training.flow_supervision.flow_epe_loss`), added to the
+            heads' losses; ``None`` (off). Needs a warp with an object flow, closed-loop training
+            and a data set with flow (``data.synthetic.flow: true``).
         divergence_factor: stop training when the loss stays above this multiple of its
             starting level (``None``: off); docs/reliability.md.
         output_band: stop training when a raw head output leaves ``[−band, band]``.
@@ -126,6 +132,7 @@ class OGMTask(L.LightningModule):
         output_resample: str = "bilinear",
         future_poses: bool = False,
         object_flow: bool = True,
+        flow_loss: float | None = None,
         divergence_factor: float | None = 20.0,
         output_band: float | None = 1e4,
     ) -> None:
@@ -150,6 +157,8 @@ class OGMTask(L.LightningModule):
         self.input_channels = list(input_channels or ["occupancy"])
         channel_indices(self.input_channels)
         self.sampling = as_dataclass(ScheduledSampling, sampling) or ScheduledSampling()
+        self.flow_loss = check_flow_supervision(flow_loss, output, object_flow, self.sampling)
+        self._ego_mask: Tensor | None = None  # the data set's ego footprint, from setup()
         self.target_channels = self.heads.channels
         self.save_hyperparameters()
         # the resolved list as plain mappings: a checkpoint rebuilds the same heads without the
@@ -269,6 +278,7 @@ class OGMTask(L.LightningModule):
             mode = getattr(getattr(self.net, "heads", None), "mode", None)
             if mode is not None:  # the warp turns poses (metres) into cells at the data's scale
                 mode.cell_size = float(manifest.cell_size)
+            self._ego_mask = manifest.ego_mask()
         self._balance = self.heads.balances(manifest)
 
     # ------------------------------------------------------------------ rollout and loss
@@ -308,6 +318,14 @@ class OGMTask(L.LightningModule):
             total = total + h.weight * value
         return total, parts
 
+    def _flow_epe(self, batch: Any, target: Tensor) -> Tensor:
+        """The flow supervision term of ``model.flow_loss`` (unweighted) for the last forward."""
+        k = self.target_channels.index(OCCUPANCY)
+        return flow_epe_loss(
+            self.net.warp_flow, getattr(batch, "flow", None), target[:, :, k], self.context,
+            self._ego_mask,
+        )  # fmt: skip
+
     def _log_loss(
         self, stage: str, loss: Tensor, parts: dict[str, Tensor], bs: int, **kw: Any
     ) -> None:
@@ -328,6 +346,8 @@ class OGMTask(L.LightningModule):
         )
         # the backbone's own terms (PredRNN-V2's decoupling, TAU's divergence), already weighted
         aux = getattr(self.net, "auxiliary_losses", lambda *_: {})(preds, target[:, 1:])
+        if self.flow_loss is not None and loss is not None:
+            aux = {**aux, "flow_epe": self.flow_loss * self._flow_epe(batch, target)}
         if loss is not None:
             loss = loss + sum(aux.values(), loss.new_zeros(()))
         problem = problem or self.guard.loss(loss, parts)
@@ -368,6 +388,10 @@ class OGMTask(L.LightningModule):
         self.guard.validation(preds, logits, self.global_step, batch_idx)
         ref = persistence_frames(target, self.context)
         loss, parts = self.compute_loss(preds, logits, target[:, 1:], ref)
+        if self.flow_loss is not None:
+            epe = self._flow_epe(batch, target)
+            loss = loss + self.flow_loss * epe
+            self.log("val/flow_epe", epe, batch_size=inputs.shape[0])
         self.val_loss.update(loss, parts, inputs.shape[0])
         k = self.target_channels.index(OCCUPANCY) if OCCUPANCY in self.target_channels else 0
         fut_p, fut_t = future_frames(preds[:, :, k], target[:, :, k], self.context)
