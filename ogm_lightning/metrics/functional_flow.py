@@ -37,9 +37,12 @@ __all__ = [
     "AUC_THRESHOLDS",
     "Group",
     "auc_histograms",
+    "bucket_histograms",
+    "bucket_offsets",
     "category_histograms",
     "check_flow",
     "check_group",
+    "check_range",
     "flow_epe",
     "flow_epe_sums",
     "flow_grounded_auc",
@@ -78,7 +81,7 @@ def check_occupancy(
     preds, target = check_pair(name, preds, target, validate_values=False)
     if validate:
         for field, x in (("preds", preds), ("target", target)):
-            _check_range(name, field, x)
+            check_range(name, field, x)
     if preds.ndim != 4:
         raise ShapeError(
             f"{name}: occupancy must be (B, T, H, W) future steps; got {tuple(preds.shape)}"
@@ -86,7 +89,7 @@ def check_occupancy(
     return preds, target
 
 
-def _check_range(name: str, field: str, x: Tensor) -> None:
+def check_range(name: str, field: str, x: Tensor) -> None:
     """ShapeError unless every value of ``x`` is in [0, 1] (one pass: NaN propagates to the
     extrema)."""
     lo, hi = torch.aminmax(x)
@@ -167,16 +170,38 @@ def category_histograms(
     """``(T, len(masks) + 1, n_thresholds)`` float64 counts of the AUC buckets of ``preds``
     ``(B, T, H, W)`` per step and per cell category, a cell's category being the number of the
     bool ``masks`` (same shape) that hold it; see :func:`auc_histograms`."""
-    t = preds.shape[1]
-    n = int(n_thresholds)
-    n_categories = len(masks) + 1
-    # bucket + 1 = ceil(p (n - 1)) clamped to [1, n - 1]; the index is exact in float32 (its
-    # largest value, T * n_categories * n, is far below 2**24)
-    offset = torch.arange(t, device=preds.device, dtype=preds.dtype) * (n_categories * n) - 1
-    index = torch.mul(preds, n - 1).ceil_().clamp_(1, n - 1).add_(offset.view(1, t, 1, 1))
+    categories = torch.zeros(preds.shape, dtype=torch.int32, device=preds.device)
     for mask in masks:
-        index.add_(mask, alpha=n)
-    counts = torch.bincount(index.to(torch.int32).reshape(-1), minlength=t * n_categories * n)
+        categories.add_(mask)
+    n_categories = len(masks) + 1
+    offsets = bucket_offsets(categories, n_categories, n_thresholds)
+    return bucket_histograms(preds, offsets, n_categories, n_thresholds)
+
+
+def bucket_offsets(categories: Tensor, n_categories: int, n_thresholds: int) -> Tensor:
+    """``(B, T, H, W)`` int32 ``t * n_categories * n + category * n - 1``: added to a score's
+    bucket + 1 (:func:`bucket_histograms`) it gives the cell's slot of the flattened ``(T,
+    n_categories, n)`` histogram. Computed once per ground truth, shared by every prediction
+    scored against it.
+
+    Args:
+        categories: ``(B, T, H, W)`` integer category of each cell, in ``[0, n_categories)``.
+    """
+    t, n = categories.shape[1], int(n_thresholds)
+    step = torch.arange(t, device=categories.device, dtype=torch.int32) * (n_categories * n) - 1
+    return torch.mul(categories.to(torch.int32), n).add_(step.view(1, t, 1, 1))
+
+
+def bucket_histograms(
+    preds: Tensor, offsets: Tensor, n_categories: int, n_thresholds: int = AUC_THRESHOLDS
+) -> Tensor:
+    """``(T, n_categories, n_thresholds)`` float64 counts of the AUC buckets of ``preds`` ``(B, T,
+    H, W)`` per step and cell category, the categories given by :func:`bucket_offsets`; bucket
+    ``j`` holds scores in ``(j / (n - 1), (j + 1) / (n - 1)]`` (bucket 0 also holds 0)."""
+    t, n = preds.shape[1], int(n_thresholds)
+    # bucket + 1 = ceil(p (n - 1)) clamped to [1, n - 1] (exact in float for n <= 2**24)
+    index = torch.mul(preds, n - 1).ceil_().clamp_(1, n - 1).to(torch.int32).add_(offsets)
+    counts = torch.bincount(index.reshape(-1), minlength=t * n_categories * n)
     return counts.to(torch.float64).reshape(t, n_categories, n)
 
 
@@ -213,7 +238,8 @@ def grid_dot(a: Tensor, b: Tensor) -> Tensor:
     """``(B, T)`` ``sum a b`` over each grid of ``(B, T, H, W)`` tensors (a batched dot product:
     no product tensor is formed)."""
     bt, hw = a.shape[0] * a.shape[1], a.shape[2] * a.shape[3]
-    dot = torch.bmm(a.reshape(bt, 1, hw), b.reshape(bt, hw, 1).to(a.dtype))
+    # b as the transpose of a (BT, 1, HW) row: the layout BLAS reads fastest here
+    dot = torch.bmm(a.reshape(bt, 1, hw), b.reshape(bt, 1, hw).to(a.dtype).mT)
     return dot.reshape(a.shape[:2])
 
 
@@ -259,9 +285,11 @@ def warp_origin(origin: Tensor, flow: Tensor) -> Tensor:
     # normalised to [-1, 1] with align_corners=True: -1 and 1 are the centres of the end cells
     ys = torch.arange(h, device=flow.device, dtype=dtype).view(h, 1).expand(h, w)
     xs = torch.arange(w, device=flow.device, dtype=dtype).view(1, w).expand(h, w)
-    identity = torch.stack((xs * sx - 1.0, ys * sy - 1.0), dim=-1)
-    scale = torch.tensor([sx, sy], device=flow.device, dtype=dtype)
-    grid = torch.addcmul(identity, flow.to(dtype).permute(0, 1, 3, 4, 2), scale)
+    identity = torch.stack((xs * sx - 1.0, ys * sy - 1.0))
+    scale = torch.tensor([sx, sy], device=flow.device, dtype=dtype).view(2, 1, 1)
+    # computed in the flow's layout, handed to grid_sample as a permuted view: a contiguous
+    # (..., H, W, 2) copy costs more than the sampling
+    grid = torch.addcmul(identity, flow.to(dtype), scale).permute(0, 1, 3, 4, 2)
     grid = grid.reshape(b * t, h, w, 2)
     out = F.grid_sample(
         origin.reshape(b * t, 1, h, w),

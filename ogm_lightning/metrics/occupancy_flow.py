@@ -33,6 +33,7 @@ from torchmetrics import Metric
 from ogm_lightning.channels import OCCUPANCY
 from ogm_lightning.errors import ConfigError, ShapeError
 from ogm_lightning.metrics import functional_flow as FF
+from ogm_lightning.metrics._checks import check_pair
 from ogm_lightning.metrics.functional_flow import AUC_THRESHOLDS, Group
 
 __all__ = [
@@ -42,10 +43,12 @@ __all__ = [
     "FlowGroundedSoftIoU",
     "FlowInputs",
     "FlowOptions",
+    "FlowTruth",
     "OccupancyAUC",
     "OccupancyFlowMetrics",
     "PooledSoftIoU",
     "StepKernel",
+    "check_truth",
 ]
 
 _F64 = torch.float64
@@ -69,23 +72,145 @@ class FlowOptions:
     n_thresholds: int = AUC_THRESHOLDS
 
 
-@dataclass
-class FlowInputs:
-    """One batch of checked inputs, shared by the kernels (the warp is computed once).
+class FlowTruth:
+    """One batch of checked ground truth, shared by every prediction scored against it (the
+    occupancy-flow table's rows: the model and the baselines): the work that depends on the
+    truth only is done once per batch and kept here (:func:`check_truth` builds one).
 
     Attributes:
-        preds, target: ``(B, T, H, W)`` predicted / true occupancy in [0, 1].
+        target: ``(B, T, H, W)`` true occupancy in [0, 1].
         observed: ``(B, T, H, W)`` bool observed-object mask, or ``None``.
-        pred_flow, true_flow: ``(B, T, 2, H, W)`` backward flows in cells, or ``None``.
+        true_flow: ``(B, T, 2, H, W)`` true backward flow in cells, or ``None``.
         origin: ``(B, T, H, W)`` true occupancy of the frame before each step, or ``None``.
     """
 
+    def __init__(
+        self,
+        target: Tensor,
+        *,
+        observed: Tensor | None = None,
+        true_flow: Tensor | None = None,
+        origin: Tensor | None = None,
+    ) -> None:
+        self.target, self.observed = target, observed
+        self.true_flow, self.origin = true_flow, origin
+        self._cache: dict[Any, Any] = {}
+
+    @property
+    def steps(self) -> int:
+        """Future steps ``T`` held."""
+        return int(self.target.shape[1])
+
+    def leading(self, steps: int) -> FlowTruth:
+        """The first ``steps`` steps (``self`` when it holds exactly those)."""
+        if steps == self.steps:
+            return self
+
+        def cut(x: Tensor | None) -> Tensor | None:
+            return None if x is None else x[:, :steps]
+
+        return FlowTruth(
+            self.target[:, :steps],
+            observed=cut(self.observed),
+            true_flow=cut(self.true_flow),
+            origin=cut(self.origin),
+        )
+
+    def _cached(self, key: Any, make: Any) -> Any:
+        if key not in self._cache:
+            self._cache[key] = make()
+        return self._cache[key]
+
+    def positive(self, above: float) -> Tensor:
+        """``(B, T, H, W)`` bool positive cells ``target > above``."""
+        return self._cached(("positive", above), lambda: self.target > above)
+
+    def bucket_offsets(self, above: float, n: int) -> Tensor:
+        """``(B, T, H, W)`` int32 slot offsets of the AUC histograms
+        (:func:`~.functional_flow.bucket_offsets`) of the categories negative (0),
+        observed-positive (1; every positive without a mask) and occluded-positive (2)."""
+
+        def make() -> Tensor:
+            category = self.positive(above).to(torch.int32)
+            if self.observed is not None:
+                category.add_(self.positive(above) & ~self.observed)
+            return FF.bucket_offsets(category, 3, n)
+
+        return self._cached(("offsets", above, n), make)
+
+    def positives(self, above: float) -> Tensor:
+        """``(T, 2)`` float64 positive cells of the observed and of the occluded objects per step
+        (every positive counts as observed without a mask)."""
+
+        def make() -> Tensor:
+            pos = self.positive(above)
+            total = pos.sum((0, 2, 3)).to(_F64)
+            if self.observed is None:
+                return torch.stack((total, torch.zeros_like(total)), dim=-1)
+            occluded = (pos & ~self.observed).sum((0, 2, 3)).to(_F64)
+            return torch.stack((total - occluded, occluded), dim=-1)
+
+        return self._cached(("positives", above), make)
+
+    def origin_hits(self, above: float) -> Tensor:
+        """``(T, 1)`` float64 1 where the origin has a positive cell at that step, else 0."""
+
+        def make() -> Tensor:
+            assert self.origin is not None
+            return (self.origin.amax(dim=(0, 2, 3)) > above).to(_F64)[:, None]
+
+        return self._cached(("origin", above), make)
+
+    def soft_iou_truth(self, dtype: torch.dtype) -> tuple[Tensor, Tensor]:
+        """The soft-IoU's ground-truth side: ``(B T, K, H W)`` rows ``[g, g * observed]`` (``K =
+        1`` without a mask) in ``dtype``, and their ``(T, K)`` float64 sums over the batch and
+        the cells."""
+
+        def make() -> tuple[Tensor, Tensor]:
+            g = self.target.to(dtype)
+            rows = [g] if self.observed is None else [g, g * self.observed]
+            b, t, h, w = g.shape
+            matrix = torch.stack(rows, dim=2).reshape(b * t, len(rows), h * w)
+            sums = matrix.sum(-1).reshape(b, t, len(rows)).to(_F64).sum(0)
+            return matrix, sums
+
+        return self._cached(("iou", dtype), make)
+
+    def moving(self) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+        """The cells of non-zero true flow: ``(index, step, true, count)``, ``index (K,)`` int64
+        flat indices of their x component in a contiguous ``(B, T, 2, H, W)`` flow (``+ H W``:
+        the y component), ``step (K,)`` their steps, ``true (2, K)`` their true flow, ``count
+        (T,)`` float64 moving cells per step."""
+
+        def make() -> tuple[Tensor, Tensor, Tensor, Tensor]:
+            assert self.true_flow is not None
+            b, t, _, h, w = self.true_flow.shape
+            flow = self.true_flow.reshape(b * t, 2, h * w)
+            mask = (flow[:, 0] != 0) | (flow[:, 1] != 0)
+            index = mask.reshape(-1).nonzero().squeeze(1)
+            grid, cell = index // (h * w), index % (h * w)
+            true = flow[grid, :, cell].T.contiguous()
+            step = grid % t
+            count = torch.bincount(step, minlength=t).to(_F64)
+            return grid * (2 * h * w) + cell, step, true, count
+
+        return self._cached("moving", make)
+
+
+@dataclass
+class FlowInputs:
+    """One prediction's checked inputs against a shared :class:`FlowTruth` (the warp computed
+    once for every kernel).
+
+    Attributes:
+        preds: ``(B, T, H, W)`` predicted occupancy in [0, 1].
+        truth: the batch's ground truth.
+        pred_flow: ``(B, T, 2, H, W)`` predicted backward flow in cells, or ``None``.
+    """
+
     preds: Tensor
-    target: Tensor
-    observed: Tensor | None = None
+    truth: FlowTruth
     pred_flow: Tensor | None = None
-    true_flow: Tensor | None = None
-    origin: Tensor | None = None
     _cache: dict[Any, Tensor] = field(default_factory=dict, repr=False)
 
     def scores(self, grounded: bool) -> Tensor:
@@ -93,75 +218,65 @@ class FlowInputs:
         if not grounded:
             return self.preds
         if "grounded" not in self._cache:
-            assert self.pred_flow is not None and self.origin is not None
+            assert self.pred_flow is not None and self.truth.origin is not None
             self._cache["grounded"] = FF.flow_grounded_occupancy(
-                self.preds, self.pred_flow, self.origin
+                self.preds, self.pred_flow, self.truth.origin
             )
         return self._cache["grounded"]
-
-    def _split(self, above: float) -> tuple[Tensor, Tensor | None]:
-        """Positive ground-truth cells, and the observed mask (``None``: no mask given)."""
-        key = ("positive", above)
-        if key not in self._cache:
-            self._cache[key] = self.target > above
-        return self._cache[key], self.observed
 
     def histograms(self, grounded: bool, above: float, n: int) -> Tensor:
         """``(T, 3, n)`` AUC bucket counts of negative, observed-positive and occluded-positive
         cells (every positive counts as observed without a mask), computed once per batch."""
         key = ("hist", grounded, above, n)
         if key not in self._cache:
-            positive, observed = self._split(above)
-            masks = [positive] if observed is None else [positive, positive & ~observed]
-            hist = FF.category_histograms(self.scores(grounded), masks, n)
-            if observed is None:
-                hist = torch.cat((hist, torch.zeros_like(hist[:, :1])), dim=1)
-            self._cache[key] = hist
+            offsets = self.truth.bucket_offsets(above, n)
+            self._cache[key] = FF.bucket_histograms(self.scores(grounded), offsets, 3, n)
         return self._cache[key]
-
-    def positives(self, above: float, n: int) -> Tensor:
-        """``(T, 2)`` positive cells of the observed and the occluded objects per step."""
-        return self.histograms(False, above, n)[:, 1:].sum(-1)
 
     def origin_hits(self, above: float) -> Tensor:
         """``(T, 1)`` 1 where the batch's origin has a positive cell at that step, else 0."""
-        key = ("origin", above)
-        if key not in self._cache:
-            assert self.origin is not None
-            hit = self.origin.amax(dim=(0, 2, 3)) > above
-            self._cache[key] = hit.to(_F64)[:, None]
-        return self._cache[key]
+        return self.truth.origin_hits(above)
 
-    def iou_sums(self, grounded: bool, above: float, n: int, group: Group) -> Tensor:
+    def iou_sums(self, grounded: bool, above: float, group: Group) -> Tensor:
         """``(T, 4)`` ``[sum p g, sum p, sum g, positive cells]`` of one group, the shared parts
         computed once per batch."""
-        key = ("iou", grounded, above)
+        key = ("iou", grounded)
         if key not in self._cache:
-            p, g = self.scores(grounded), self.target
-            pos = self.positives(above, n).sum(-1, keepdim=True)
-            self._cache[key] = torch.cat((FF.soft_iou_sums(p, g), pos), dim=-1)
-        all_ = self._cache[key]
+            p = self.scores(grounded)
+            b, t, h, w = p.shape
+            matrix, g_sums = self.truth.soft_iou_truth(p.dtype)
+            # one batched product per grid gives sum p g (and sum p g_observed)
+            dots = torch.bmm(p.reshape(b * t, 1, h * w), matrix.mT)
+            dots = dots.reshape(b, t, -1).to(_F64).sum(0)
+            p_sum = p.sum((2, 3)).to(_F64).sum(0)
+            self._cache[key] = torch.cat((dots, p_sum[:, None], g_sums), dim=-1)
+        sums = self._cache[key]  # (T, 2 K + 1): dots, sum p, truth sums
+        counts = self.truth.positives(above)
+        k = (sums.shape[-1] - 1) // 2
+        dot, p_sum, g_sum = sums[:, :k], sums[:, k], sums[:, k + 1 :]
+        all_ = torch.stack((dot[:, 0], p_sum, g_sum[:, 0], counts.sum(-1)), dim=-1)
         if group == "all":
             return all_
-        key = ("iou_observed", grounded, above)
-        if key not in self._cache:
-            assert self.observed is not None
-            p, g_obs = self.scores(grounded), self.target * self.observed
-            self._cache[key] = torch.stack(
-                (
-                    FF.grid_dot(p, g_obs).double().sum(0),
-                    all_[:, 1],  # the prediction is scored on every cell
-                    g_obs.sum((2, 3)).double().sum(0),
-                    self.positives(above, n)[:, 0],
-                ),
-                dim=-1,
-            )
-        obs = self._cache[key]
+        assert k == 2, "the observed / occluded groups need the observed mask"
+        obs = torch.stack((dot[:, 1], p_sum, g_sum[:, 1], counts[:, 0]), dim=-1)
         if group == "observed":
             return obs
         occ = all_ - obs
-        occ[:, 1] = all_[:, 1]
+        occ[:, 1] = p_sum  # the prediction is scored on every cell
         return occ
+
+    def epe_sums(self) -> Tensor:
+        """``(T, 2)`` float64 ``[sum of end-point errors over moving cells, moving cells]`` (the
+        moving cells found once per batch, the prediction read there only)."""
+        assert self.pred_flow is not None
+        at_x, step, true, count = self.truth.moving()
+        _, t, _, h, w = self.pred_flow.shape
+        flat = self.pred_flow.reshape(-1)
+        dx = flat.take(at_x).sub_(true[0])
+        dy = flat.take(at_x + h * w).sub_(true[1])
+        err = dx.square_().add_(dy.square_()).sqrt_()
+        err_sum = torch.bincount(step, weights=err.to(_F64), minlength=t)
+        return torch.stack((err_sum, count), dim=-1)
 
 
 class StepKernel:
@@ -221,13 +336,13 @@ class SoftIoUKernel(StepKernel):
     positive cell, when grounded)."""
 
     def __init__(self, options: FlowOptions, group: Group = "all", grounded: bool = False) -> None:
-        self.above, self.n = options.positive_above, options.n_thresholds
+        self.above = options.positive_above
         self.group, self.grounded = group, grounded
         self.size = 4 + (1 if grounded else 0)
         self.needs = ("pred_flow",) if grounded else (() if group == "all" else ("observed",))
 
     def step_stats(self, x: FlowInputs) -> Tensor:
-        parts = [x.iou_sums(self.grounded, self.above, self.n, self.group)]
+        parts = [x.iou_sums(self.grounded, self.above, self.group)]
         if self.grounded:
             parts.append(x.origin_hits(self.above))
         return torch.cat(parts, dim=-1)
@@ -251,8 +366,7 @@ class EPEKernel(StepKernel):
         del options  # the EPE has no option
 
     def step_stats(self, x: FlowInputs) -> Tensor:
-        assert x.pred_flow is not None and x.true_flow is not None
-        return FF.flow_epe_sums(x.pred_flow, x.true_flow)
+        return x.epe_sums()
 
     def reduce(self, stats: Tensor) -> Tensor:
         return _nan_unless(stats[..., 1] > 0, stats[..., 0] / stats[..., 1].clamp_min(1))
@@ -281,11 +395,85 @@ def _leading(name: str, x: Tensor, steps: int, field: str) -> Tensor:
     return x[:, :steps]
 
 
+def _occupancy(name: str, field: str, x: Tensor, like: Tensor, validate: bool) -> Tensor:
+    """``x`` as a floating ``(B, T, H, W)`` tensor of the shape of ``like``, in [0, 1] when
+    ``validate``."""
+    x, _ = check_pair(name, x, like, validate_values=False)
+    if x.ndim != 4:
+        raise ShapeError(
+            f"{name}: occupancy must be (B, T, H, W) future steps; got {tuple(x.shape)}"
+        )
+    if validate:
+        FF.check_range(name, field, x)
+    return x
+
+
+def _missing(name: str, what: str) -> ShapeError:
+    if what == "observed":
+        return ShapeError(f"{name}: the observed / occluded metrics need the observed mask")
+    if what == "origin":
+        return ShapeError(
+            f"{name}: the flow-grounded metrics need the origin occupancy (B, T, H, W) "
+            "(flow_origins(last context frame, target))"
+        )
+    return ShapeError(f"{name}: the flow metrics need {what} (B, T, 2, H, W)")
+
+
+def check_truth(
+    name: str,
+    steps: int,
+    target: Tensor,
+    *,
+    observed: Tensor | None = None,
+    true_flow: Tensor | None = None,
+    origin: Tensor | None = None,
+    needs: Sequence[str] = ("observed", "true_flow"),
+    grounded: bool = True,
+    validate: bool = True,
+) -> FlowTruth:
+    """Check one batch of ground truth (its first ``steps`` steps) and bundle it for every
+    prediction scored against it: the observed mask and the true flow when ``needs`` names them,
+    the origin when ``grounded``; the others are left out.
+
+    Args:
+        target: ``(B, T, H, W)`` true occupancy in [0, 1].
+        observed: ``(B, T, H, W)`` observed-object mask (any dtype, non-zero: observed).
+        true_flow: ``(B, T, 2, H, W)`` true backward flow in cells.
+        origin: ``(B, T, H, W)`` true occupancy of the frame before each step
+            (:func:`~.functional_flow.flow_origins`).
+        validate: check the [0, 1] range and NaN.
+
+    Raises:
+        ShapeError: a missing input ``needs`` names, wrong shapes, values outside [0, 1], NaN.
+    """
+    if not isinstance(target, Tensor):
+        raise ShapeError(f"{name}: target must be a torch tensor; got {type(target).__name__}")
+    target = _leading(name, target, steps, "target")
+    target = _occupancy(name, "target", target, target, validate)
+    shape = target.shape
+    truth = FlowTruth(target)
+    if "observed" in needs:
+        if observed is None:
+            raise _missing(name, "observed")
+        truth.observed = FF.check_observed(name, _leading(name, observed, steps, "observed"), shape)
+    if "true_flow" in needs:
+        if true_flow is None:
+            raise _missing(name, "true_flow")
+        value = _leading(name, true_flow, steps, "true_flow")
+        truth.true_flow = FF.check_flow(name, "true_flow", value, shape, validate=validate)
+    if grounded:
+        if origin is None:
+            raise _missing(name, "origin")
+        origin = _leading(name, origin, steps, "origin")
+        truth.origin = _occupancy(name, "origin", origin, target, validate)
+    return truth
+
+
 def check_inputs(
     name: str,
     steps: int,
     preds: Tensor,
-    target: Tensor,
+    target: Tensor | FlowTruth,
     *,
     observed: Tensor | None = None,
     pred_flow: Tensor | None = None,
@@ -297,32 +485,53 @@ def check_inputs(
 ) -> FlowInputs:
     """Check one batch (the first ``steps`` steps are used) and bundle it for the kernels.
 
+    ``target`` is the true occupancy ``(B, T, H, W)`` (the other ground truth given beside it,
+    checked by :func:`check_truth`), or a :class:`FlowTruth` checked before and shared by several
+    predictions (``observed``, ``true_flow`` and ``origin`` then come from it).
+
     Raises:
         ShapeError: a missing input the metrics need, wrong shapes, values outside [0, 1], NaN.
     """
-    preds, target = FF.check_occupancy(name, preds, target, validate=validate)
-    preds, target = _leading(name, preds, steps, "preds"), _leading(name, target, steps, "target")
-    shape = preds.shape
-    x = FlowInputs(preds, target)
-    if "observed" in needs:
-        if observed is None:
-            raise ShapeError(f"{name}: the observed / occluded metrics need the observed mask")
-        x.observed = FF.check_observed(name, _leading(name, observed, steps, "observed"), shape)
-    for field_name, value in (("pred_flow", pred_flow), ("true_flow", true_flow)):
-        if field_name in needs:
-            if value is None:
-                raise ShapeError(f"{name}: the flow metrics need {field_name} (B, T, 2, H, W)")
-            value = _leading(name, value, steps, field_name)
-            checked = FF.check_flow(name, field_name, value, shape, validate=validate)
-            setattr(x, field_name, checked)
-    if grounded:
-        if origin is None:
+    if isinstance(target, FlowTruth):
+        given = [
+            k
+            for k, v in (("observed", observed), ("true_flow", true_flow), ("origin", origin))
+            if v is not None
+        ]
+        if given:
             raise ShapeError(
-                f"{name}: the flow-grounded metrics need the origin occupancy (B, T, H, W) "
-                "(flow_origins(last context frame, target))"
+                f"{name}: {given} given beside a FlowTruth; the ground truth comes from it"
             )
-        origin = _leading(name, origin, steps, "origin")
-        x.origin, _ = FF.check_occupancy(name, origin, target, validate=validate)
+        if target.steps < steps:
+            raise ShapeError(
+                f"{name}: the FlowTruth holds {target.steps} steps, the metric was built for "
+                f"{steps}"
+            )
+        truth = target.leading(steps)
+        for what, value in (("observed", truth.observed), ("true_flow", truth.true_flow)):
+            if what in needs and value is None:
+                raise _missing(name, what)
+        if grounded and truth.origin is None:
+            raise _missing(name, "origin")
+    else:
+        truth = check_truth(
+            name,
+            steps,
+            target,
+            observed=observed,
+            true_flow=true_flow,
+            origin=origin,
+            needs=needs,
+            grounded=grounded,
+            validate=validate,
+        )
+    preds = _occupancy(name, "preds", _leading(name, preds, steps, "preds"), truth.target, validate)
+    x = FlowInputs(preds, truth)
+    if "pred_flow" in needs:
+        if pred_flow is None:
+            raise _missing(name, "pred_flow")
+        value = _leading(name, pred_flow, steps, "pred_flow")
+        x.pred_flow = FF.check_flow(name, "pred_flow", value, preds.shape, validate=validate)
     return x
 
 
@@ -446,8 +655,11 @@ class FlowEPE(StepPooledMetric):
             raise ShapeError(f"{name}: true_flow must be (B, T, 2, H, W); got {got}")
         true_flow = _leading(name, true_flow, self.steps, "true_flow")
         shape = true_flow[:, :, 0].shape
-        x = FlowInputs(true_flow[:, :, 0], true_flow[:, :, 0])  # the EPE reads the flows only
-        x.true_flow = FF.check_flow(name, "true_flow", true_flow, shape)
+        # the EPE reads the flows only: the occupancy slots hold a placeholder
+        truth = FlowTruth(
+            true_flow[:, :, 0], true_flow=FF.check_flow(name, "true_flow", true_flow, shape)
+        )
+        x = FlowInputs(true_flow[:, :, 0], truth)
         x.pred_flow = FF.check_flow(
             name, "pred_flow", _leading(name, pred_flow, self.steps, "pred_flow"), shape
         )
@@ -618,14 +830,17 @@ class OccupancyFlowMetrics(Metric):
     def update(
         self,
         preds: Tensor,
-        target: Tensor,
+        target: Tensor | FlowTruth,
         *,
         origin: Tensor | None = None,
         pred_flow: Tensor | None = None,
         true_flow: Tensor | None = None,
         observed: Tensor | None = None,
     ) -> None:
-        """Add a batch (see class doc); inputs no kept metric needs are ignored."""
+        """Add a batch (see class doc); inputs no kept metric needs are ignored. ``target`` may
+        be a :class:`FlowTruth` (:func:`check_truth`) shared by several predictions of the same
+        batch, holding ``origin``, ``true_flow`` and ``observed``: the work on the ground truth
+        is then done once for all of them."""
         if not self._kernels:
             return
         x = check_inputs(
