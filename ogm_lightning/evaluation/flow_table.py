@@ -26,7 +26,7 @@ What is scored:
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import torch
@@ -35,7 +35,7 @@ from torch import Tensor
 
 from ogm_lightning.channels import OCCUPANCY, OCCUPANCY_THRESHOLDS
 from ogm_lightning.errors import ShapeError
-from ogm_lightning.metrics.occupancy_flow import OccupancyFlowMetrics
+from ogm_lightning.metrics.occupancy_flow import FlowTruth, OccupancyFlowMetrics, check_truth
 from ogm_lightning.metrics.registry import metric_names
 from ogm_lightning.models.ego_motion import ego_motion_flow
 from ogm_lightning.report import MetricTable
@@ -103,6 +103,9 @@ class FlowBatch:
     pred_flow: Tensor | None = None
     true_flow: Tensor | None = None
     observed: Tensor | None = None
+    _checked: dict[tuple[int, bool], FlowTruth] = field(
+        default_factory=dict, repr=False, compare=False
+    )
 
     @classmethod
     def from_sequence(
@@ -129,6 +132,27 @@ class FlowBatch:
             true_flow=kept,
             observed=None if observed is None else observed == 1,
         )
+
+    def metric_truth(self, steps: int, validate: bool = True) -> FlowTruth:
+        """The checked ground truth of the first ``steps`` steps
+        (:func:`~ogm_lightning.metrics.occupancy_flow.check_truth`: the true occupancy, the
+        origin of each step, the true flow and the observed mask the batch holds), built once
+        and shared by every row scored on this batch."""
+        key = (int(steps), bool(validate))
+        if key not in self._checked:
+            origin = torch.cat((self.origin[:, None], self.truth[:, : steps - 1]), dim=1)
+            self._checked[key] = check_truth(
+                "occupancy-flow table",
+                steps,
+                self.truth,
+                observed=self.observed,
+                true_flow=self.true_flow,
+                origin=origin,
+                needs=self.available(False),
+                grounded=True,
+                validate=validate,
+            )
+        return self._checked[key]
 
     def available(self, pred_flow: bool) -> tuple[str, ...]:
         """The :data:`~ogm_lightning.metrics.occupancy_flow.FLOW_INPUTS` this batch gives a row
@@ -184,14 +208,15 @@ def predicted_objects(
     return None
 
 
-def _sample(field: Tensor, points: Tensor) -> Tensor:
-    """``field (N, 2, H, W)`` read bilinearly at absolute ``(col, row)`` positions ``points (N, 2,
+def _sample(values: Tensor, points: Tensor) -> Tensor:
+    """``values (N, 2, H, W)`` read bilinearly at absolute ``(col, row)`` positions ``points (N, 2,
     H, W)``, the border repeated outside."""
-    h, w = field.shape[-2:]
-    gx = points[:, 0] * (2.0 / max(w - 1, 1)) - 1.0
-    gy = points[:, 1] * (2.0 / max(h - 1, 1)) - 1.0
-    grid = torch.stack((gx, gy), dim=-1)
-    return F.grid_sample(field, grid, mode="bilinear", padding_mode="border", align_corners=True)
+    h, w = values.shape[-2:]
+    scale = points.new_tensor([2.0 / max(w - 1, 1), 2.0 / max(h - 1, 1)]).view(1, 2, 1, 1)
+    # normalised in the points' layout and handed over as a permuted (N, H, W, 2) view: a
+    # contiguous copy costs more than the sampling
+    grid = (points * scale - 1.0).permute(0, 2, 3, 1)
+    return F.grid_sample(values, grid, mode="bilinear", padding_mode="border", align_corners=True)
 
 
 def per_step_flow(cumulative: Tensor, iterations: int = 4) -> Tensor:
@@ -203,7 +228,7 @@ def per_step_flow(cumulative: Tensor, iterations: int = 4) -> Tensor:
     data set's ``flow`` convention: ``F_k(x) = x − y`` with ``y`` the cell of frame ``k − 1`` that
     reads the same anchor point, ``y − D_{k−1}(y) = s_k(x)`` (``D_{−1} = 0``), solved by
     ``iterations`` fixed-point steps with bilinear reads of ``D_{k−1}`` (exact for a flow
-    constant in space).
+    constant in space); every step is solved at once (one batch of ``B (S − 1)`` grids).
 
     Args:
         cumulative: ``(B, S, 2, H, W)`` in cells.
@@ -211,18 +236,17 @@ def per_step_flow(cumulative: Tensor, iterations: int = 4) -> Tensor:
     if cumulative.dim() != 5 or cumulative.shape[2] != 2:
         raise ShapeError(f"warp flow must be (B, S, 2, H, W), got {tuple(cumulative.shape)}")
     b, s, _, h, w = cumulative.shape
+    if s == 1:
+        return cumulative.clone()
     cols = torch.arange(w, dtype=cumulative.dtype, device=cumulative.device).view(1, w).expand(h, w)
     rows = torch.arange(h, dtype=cumulative.dtype, device=cumulative.device).view(h, 1).expand(h, w)
-    pos = torch.stack((cols, rows)).unsqueeze(0).expand(b, 2, h, w)
-    out = [cumulative[:, 0]]
-    for k in range(1, s):
-        source = pos - cumulative[:, k]
-        prev = cumulative[:, k - 1]
-        y = source + prev
-        for _ in range(iterations):
-            y = source + _sample(prev, y)
-        out.append(pos - y)
-    return torch.stack(out, dim=1)
+    pos = torch.stack((cols, rows))
+    source = (pos - cumulative[:, 1:]).reshape(b * (s - 1), 2, h, w)
+    prev = cumulative[:, :-1].reshape(b * (s - 1), 2, h, w)
+    y = source + prev
+    for _ in range(iterations):
+        y = source + _sample(prev, y)
+    return torch.cat((cumulative[:, :1], (pos - y).reshape(b, s - 1, 2, h, w)), dim=1)
 
 
 class OccupancyFlowTable:
@@ -284,14 +308,10 @@ class OccupancyFlowTable:
             return
         metric = self._metrics(row, part, batch.available(pred_flow is not None))
         steps = metric.steps
-        origin = torch.cat((batch.origin[:, None], batch.truth[:, : steps - 1]), dim=1)
         metric.update(
             preds[:, :steps],
-            batch.truth[:, :steps],
-            origin=origin,
+            batch.metric_truth(steps, self.validate_args),
             pred_flow=None if pred_flow is None else pred_flow[:, :steps],
-            true_flow=None if batch.true_flow is None else batch.true_flow[:, :steps],
-            observed=None if batch.observed is None else batch.observed[:, :steps],
         )
 
     def results(self) -> dict[str, dict[str, Any]]:
