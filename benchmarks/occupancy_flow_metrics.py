@@ -1,10 +1,20 @@
-"""Update time of the occupancy-flow metrics against the study's metric collection on a test
-pass: ``--sequences`` sequences of 15 future 128 x 128 frames in batches of ``--batch``.
+"""Cost of the occupancy-flow metrics against the study's metrics on a test pass.
 
 Run from the repository root: ``python benchmarks/occupancy_flow_metrics.py`` (``--quick`` for a
-smoke run). Prints one row per metric set: seconds of ``update`` over the whole pass (the median
-of ``--repeats`` interleaved passes) as process CPU time (robust on a shared machine: time spent
-waiting for a core is left out) and as wall time, each with its share of the study collection's.
+smoke run). Every figure is the median of ``--repeats`` interleaved passes, as process CPU time
+(robust on a shared machine: time spent waiting for a core is left out) and as wall time.
+
+1. **Metrics alone:** ``update`` of each metric set over ``--sequences`` sequences of 15 future
+   128 x 128 frames in batches of ``--batch``, with its share of the study collection's.
+2. **The test pass:** :class:`~ogm_lightning.evaluation.TestEvaluator` on
+   ``--pass-sequences`` sequences of 5 + 15 frames of 128 x 128 in batches of ``--pass-batch``
+   (one occupancy channel, the dynamic classes as evaluation-only channels, an ego footprint,
+   moving ego poses, a warp model's flow, a true flow and observed codes), scored with the
+   study's metrics and the rows model, Persistence and the ego-motion baseline. The table's
+   overhead is the pass with the occupancy-flow table minus the pass without it (all three
+   rows with every metric, or the model's row only), given as a share of the study's metrics
+   of the same three rows (their collections fed the same predictions); the table's metrics
+   alone (inputs prepared beforehand) and the pass without the table are shown beside.
 """
 
 from __future__ import annotations
@@ -22,6 +32,14 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from _metrics_extra import synthetic_batch  # noqa: E402
 
+from ogm_lightning.evaluation import EvalSpec, TestEvaluator  # noqa: E402
+from ogm_lightning.evaluation.baselines import get_baseline  # noqa: E402
+from ogm_lightning.evaluation.flow_table import (  # noqa: E402
+    BASELINE_FLOWS,
+    FlowBatch,
+    OccupancyFlowTable,
+    per_step_flow,
+)
 from ogm_lightning.metrics import (  # noqa: E402
     OccupancyFlowMetrics,
     build_metric_collection,
@@ -30,7 +48,8 @@ from ogm_lightning.metrics import (  # noqa: E402
 from ogm_lightning.metrics.functional_flow import flow_origins  # noqa: E402
 from ogm_lightning.metrics.objects import DYNAMIC_CLASSES  # noqa: E402
 
-GRID, STEPS = 128, 15
+GRID, STEPS, CONTEXT = 128, 15, 5
+BASELINES = ("persistence", "ego_motion")
 
 
 def make_batches(sequences: int, batch: int) -> list[dict[str, torch.Tensor]]:
@@ -71,15 +90,183 @@ def timed_pass(
     return time.process_time() - c0, time.perf_counter() - t0
 
 
-def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--sequences", type=int, default=100)
-    parser.add_argument("--batch", type=int, default=8)
-    parser.add_argument("--repeats", type=int, default=3)
-    parser.add_argument("--quick", action="store_true", help="16 sequences, one pass")
-    args = parser.parse_args(argv)
-    if args.quick:
-        args.sequences, args.repeats = 16, 1
+def make_pass_batches(sequences: int, batch: int) -> list[dict[str, torch.Tensor]]:
+    """Test batches as ``test_step`` hands them to the evaluator: the rollout ``preds (B, T - 1,
+    1, H, W)``, ``target (B, T, 1, H, W)``, the classes ``extra (B, T, 3, H, W)``, ego ``poses``,
+    the warp's accumulated ``warp_flow``, the true ``flow`` and ``observed`` codes."""
+    frames = CONTEXT + STEPS
+    out = []
+    for i, start in enumerate(range(0, sequences, batch)):
+        b = min(batch, sequences - start)
+        preds, target, sem = synthetic_batch(b, frames, GRID, GRID, seed=i)
+        g = torch.Generator().manual_seed(2000 + i)
+        velocity = torch.randint(-2, 3, (b, 1, 2, 1, 1), generator=g).float()
+        k = torch.arange(1, STEPS + 1, dtype=torch.float32).view(1, STEPS, 1, 1, 1)
+        warp = torch.zeros(b, frames - 1, 2, GRID, GRID)
+        warp[:, CONTEXT - 1 :] = k * velocity + 0.3 * torch.randn(
+            b, STEPS, 2, GRID, GRID, generator=g
+        )
+        moving = sem.amax(dim=2, keepdim=True) > 0
+        flow = moving * torch.randint(-3, 4, (b, frames, 2, 1, 1), generator=g).float()
+        t = torch.arange(frames, dtype=torch.float32)
+        poses = torch.stack((1.0 * t, 0.2 * t, 0.01 * t), dim=-1).expand(b, -1, -1).contiguous()
+        out.append(
+            {
+                "preds": preds[:, 1:, None],
+                "target": target[:, :, None],
+                "extra": sem,
+                "poses": poses,
+                "warp_flow": warp,
+                "flow": flow,
+                "observed": torch.randint(0, 3, (b, frames, GRID, GRID), generator=g).to(
+                    torch.uint8
+                ),
+            }
+        )
+    return out
+
+
+def pass_spec() -> EvalSpec:
+    """The evaluation of the test pass: the study's metrics of the occupancy channel."""
+    ego = torch.zeros(GRID, GRID, dtype=torch.bool)
+    ego[GRID // 2 - 4 : GRID // 2 + 4, GRID // 2 - 2 : GRID // 2 + 2] = True
+    return EvalSpec(
+        ["occupancy"],
+        metrics=list(metric_names("study")),
+        horizons=(5, 15),
+        eval_channels=list(DYNAMIC_CLASSES),
+        ego_mask=ego,
+        baseline_options={"cell_size": 1 / 3},
+    )
+
+
+def evaluator(spec: EvalSpec, table: bool, model_row_only: bool = False) -> TestEvaluator:
+    ev = TestEvaluator(spec, context=CONTEXT, baselines=list(BASELINES), flow_table=table)
+    if model_row_only:
+        assert ev.flow is not None
+        ev.flow.baselines = []  # the baselines keep their study rows, lose their table rows
+    return ev
+
+
+def feed_pass(ev: TestEvaluator, b: dict[str, torch.Tensor]) -> None:
+    ev.update(
+        b["preds"],
+        b["target"],
+        b["extra"],
+        poses=b["poses"],
+        warp_flow=b["warp_flow"],
+        flow=b["flow"],
+        observed=b["observed"],
+    )
+
+
+def prepared_rows(spec: EvalSpec, batches: list[dict[str, torch.Tensor]]) -> list[dict]:
+    """Per batch, what the evaluator hands the metrics: every row's prediction of the future
+    frames (and its object occupancy and backward flow for the table), the table's inputs."""
+    ev = evaluator(spec, True)
+    out = []
+    for b in batches:
+        tau, h = CONTEXT, STEPS
+        fut_p = b["preds"][:, tau - 1 :].clamp(0, 1)
+        fut_t = b["target"][:, tau:]
+        context = b["target"][:, :tau]
+        options = {"poses": b["poses"], "ego_mask": spec.ego_mask, **spec.baseline_options}
+        rows = {"model": (fut_p, -per_step_flow(b["warp_flow"][:, tau - 1 :]))}
+        for name in BASELINES:
+            pred = get_baseline(name)(context, h, channels=["occupancy"], **options).clamp(0, 1)
+            rows[name] = (pred, BASELINE_FLOWS[name](context, h, channels=["occupancy"], **options))
+        truth = ev.flow_truth(b["target"][:, tau - 1 :], b["extra"][:, tau - 1 :])
+        out.append(
+            {
+                "target": fut_t,
+                "rows": rows,
+                "truth": truth,
+                "true_flow": b["flow"][:, tau : tau + h],
+                "observed": b["observed"][:, tau : tau + h],
+            }
+        )
+    return out
+
+
+def study_rows(spec: EvalSpec) -> dict[str, object]:
+    return {row: spec.collection() for row in ("model", *BASELINES)}
+
+
+def feed_study_rows(colls: dict[str, object], p: dict) -> None:
+    for row, coll in colls.items():
+        coll.update(p["rows"][row][0], p["target"], None)  # type: ignore[attr-defined]
+
+
+def flow_table_rows() -> OccupancyFlowTable:
+    return OccupancyFlowTable({"long": [5, 15]}, baselines=list(BASELINES))
+
+
+def feed_flow_table(table: OccupancyFlowTable, p: dict) -> None:
+    truth = p["truth"]
+    fb = FlowBatch(  # a fresh batch: its checked ground truth is built in the timed pass
+        truth=truth[:, 1:],
+        origin=truth[:, 0],
+        true_flow=torch.where((truth[:, 1:] > 0).unsqueeze(2), -p["true_flow"], 0.0),
+        observed=p["observed"] == 1,
+    )
+    for row, (pred, flow) in p["rows"].items():
+        table.update("__model__" if row == "model" else row, "long", pred[:, :, 0], fb, flow)
+
+
+def test_pass(args: argparse.Namespace) -> None:
+    spec = pass_spec()
+    batches = make_pass_batches(args.pass_sequences, args.pass_batch)
+    prepared = prepared_rows(spec, batches)
+
+    sets: dict[str, tuple[Callable[[], object], Callable[[object, dict], None], list]] = {
+        "study metrics, 3 rows": (lambda: study_rows(spec), feed_study_rows, prepared),
+        "occupancy-flow metrics, 3 rows": (flow_table_rows, feed_flow_table, prepared),
+        "pass without the table": (lambda: evaluator(spec, False), feed_pass, batches),
+        "pass with the table, 3 rows": (lambda: evaluator(spec, True), feed_pass, batches),
+        "pass with the table, model row": (
+            lambda: evaluator(spec, True, model_row_only=True),
+            feed_pass,
+            batches,
+        ),
+    }
+    times: dict[str, list[tuple[float, float]]] = {k: [] for k in sets}
+    for _ in range(args.repeats):
+        for k, (make, feed, data) in sets.items():
+            times[k].append(timed_pass(make, feed, data))
+    cpu = {k: statistics.median(c for c, _ in v) for k, v in times.items()}
+    wall = {k: statistics.median(w for _, w in v) for k, v in times.items()}
+    base = "pass without the table"
+    for k, row in (
+        ("table overhead, 3 rows", "pass with the table, 3 rows"),
+        ("table overhead, model row", "pass with the table, model row"),
+    ):
+        # per repeat (passes of one repeat ran side by side), then the median
+        cpu[k] = statistics.median(a[0] - b[0] for a, b in zip(times[row], times[base]))
+        wall[k] = statistics.median(a[1] - b[1] for a, b in zip(times[row], times[base]))
+    ref = "study metrics, 3 rows"
+    print()
+    print(
+        f"test pass: {args.pass_sequences} sequences of {CONTEXT} + {STEPS} x {GRID} x {GRID}, "
+        f"batches of {args.pass_batch}, rows model / {' / '.join(BASELINES)}, median of "
+        f"{args.repeats} passes"
+    )
+    print(f"{'what':42s} {'CPU s':>8s} {'/ study':>8s} {'wall s':>8s} {'/ study':>8s}")
+    for k in (
+        ref,
+        "occupancy-flow metrics, 3 rows",
+        base,
+        "pass with the table, 3 rows",
+        "pass with the table, model row",
+        "table overhead, 3 rows",
+        "table overhead, model row",
+    ):
+        print(
+            f"{k:42s} {cpu[k]:8.2f} {100 * cpu[k] / cpu[ref]:6.1f} % "
+            f"{wall[k]:8.2f} {100 * wall[k] / wall[ref]:6.1f} %"
+        )
+
+
+def metrics_alone(args: argparse.Namespace) -> None:
     torch.manual_seed(0)
     batches = make_batches(args.sequences, args.batch)
 
@@ -128,7 +315,7 @@ def main(argv: list[str] | None = None) -> None:
     ref = "study (mse, is, is_public, ap, accuracy)"
     print(
         f"{args.sequences} sequences of {STEPS} x {GRID} x {GRID}, batches of {args.batch}, "
-        f"median of {args.repeats} passes, torch threads {torch.get_num_threads()}"
+        f"median of {args.repeats} passes"
     )
     print(f"{'metric set':42s} {'CPU s':>8s} {'/ study':>8s} {'wall s':>8s} {'/ study':>8s}")
     for k in sets:
@@ -136,6 +323,27 @@ def main(argv: list[str] | None = None) -> None:
             f"{k:42s} {cpu[k]:8.2f} {100 * cpu[k] / cpu[ref]:6.1f} % "
             f"{wall[k]:8.2f} {100 * wall[k] / wall[ref]:6.1f} %"
         )
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--sequences", type=int, default=100)
+    parser.add_argument("--batch", type=int, default=8)
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--pass-sequences", type=int, default=32)
+    parser.add_argument("--pass-batch", type=int, default=4)
+    parser.add_argument("--only", choices=("metrics", "pass"), help="one of the two sections")
+    parser.add_argument(
+        "--quick", action="store_true", help="16 sequences (8 for the pass), one pass"
+    )
+    args = parser.parse_args(argv)
+    if args.quick:
+        args.sequences, args.pass_sequences, args.repeats = 16, 8, 1
+    print(f"torch threads {torch.get_num_threads()}")
+    if args.only != "pass":
+        metrics_alone(args)
+    if args.only != "metrics":
+        test_pass(args)
 
 
 if __name__ == "__main__":

@@ -125,6 +125,12 @@ class FlowTruth:
         """``(B, T, H, W)`` bool positive cells ``target > above``."""
         return self._cached(("positive", above), lambda: self.target > above)
 
+    def occluded_positive(self, above: float) -> Tensor:
+        """``(B, T, H, W)`` bool positive cells outside the observed mask (needs the mask)."""
+        assert self.observed is not None
+        # on bools, a > b is a & ~b in one pass
+        return self._cached(("occluded", above), lambda: self.positive(above) > self.observed)
+
     def bucket_offsets(self, above: float, n: int) -> Tensor:
         """``(B, T, H, W)`` int32 slot offsets of the AUC histograms
         (:func:`~.functional_flow.bucket_offsets`) of the categories negative (0),
@@ -133,7 +139,7 @@ class FlowTruth:
         def make() -> Tensor:
             category = self.positive(above).to(torch.int32)
             if self.observed is not None:
-                category.add_(self.positive(above) & ~self.observed)
+                category.add_(self.occluded_positive(above))
             return FF.bucket_offsets(category, 3, n)
 
         return self._cached(("offsets", above, n), make)
@@ -143,12 +149,11 @@ class FlowTruth:
         (every positive counts as observed without a mask)."""
 
         def make() -> Tensor:
-            pos = self.positive(above)
-            total = pos.sum((0, 2, 3)).to(_F64)
+            total = torch.count_nonzero(self.positive(above), dim=(0, 2, 3)).to(_F64)
             if self.observed is None:
                 return torch.stack((total, torch.zeros_like(total)), dim=-1)
-            occluded = (pos & ~self.observed).sum((0, 2, 3)).to(_F64)
-            return torch.stack((total - occluded, occluded), dim=-1)
+            occluded = torch.count_nonzero(self.occluded_positive(above), dim=(0, 2, 3))
+            return torch.stack((total - occluded, occluded.to(_F64)), dim=-1)
 
         return self._cached(("positives", above), make)
 
@@ -168,10 +173,14 @@ class FlowTruth:
 
         def make() -> tuple[Tensor, Tensor]:
             g = self.target.to(dtype)
-            rows = [g] if self.observed is None else [g, g * self.observed]
             b, t, h, w = g.shape
-            matrix = torch.stack(rows, dim=2).reshape(b * t, len(rows), h * w)
-            sums = matrix.sum(-1).reshape(b, t, len(rows)).to(_F64).sum(0)
+            k = 1 if self.observed is None else 2
+            matrix = g.new_empty(b, t, k, h, w)
+            matrix[:, :, 0] = g
+            if self.observed is not None:
+                torch.mul(g, self.observed, out=matrix[:, :, 1])
+            matrix = matrix.reshape(b * t, k, h * w)
+            sums = matrix.sum(-1).reshape(b, t, k).to(_F64).sum(0)
             return matrix, sums
 
         return self._cached(("iou", dtype), make)
@@ -185,14 +194,17 @@ class FlowTruth:
         def make() -> tuple[Tensor, Tensor, Tensor, Tensor]:
             assert self.true_flow is not None
             b, t, _, h, w = self.true_flow.shape
-            flow = self.true_flow.reshape(b * t, 2, h * w)
-            mask = (flow[:, 0] != 0) | (flow[:, 1] != 0)
-            index = mask.reshape(-1).nonzero().squeeze(1)
-            grid, cell = index // (h * w), index % (h * w)
-            true = flow[grid, :, cell].T.contiguous()
-            step = grid % t
+            hw = h * w
+            flow = self.true_flow.reshape(b * t, 2, hw)
+            mask = (flow[:, 0] != 0).logical_or_(flow[:, 1] != 0)
+            index = mask.reshape(-1).nonzero().squeeze(1)  # into (B T, H W)
+            grid = index.div(hw, rounding_mode="floor")
+            at_x = index.add(grid, alpha=hw)  # into (B T, 2, H W), channel 0
+            flat = flow.reshape(-1)
+            true = torch.stack((flat.take(at_x), flat.take(at_x + hw)))
+            step = grid.remainder(t)
             count = torch.bincount(step, minlength=t).to(_F64)
-            return grid * (2 * h * w) + cell, step, true, count
+            return at_x, step, true, count
 
         return self._cached("moving", make)
 
