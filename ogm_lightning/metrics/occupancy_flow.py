@@ -17,6 +17,11 @@ a positive cell anywhere in that data; the value is the mean over the counted st
 * :class:`OccupancyFlowMetrics`: the registry's ``"occupancy_flow"`` table in one ``Metric``
   (inputs checked once, the warp shared), skipping the metrics whose inputs the data or the model
   do not provide (:attr:`~ogm_lightning.metrics.registry.MetricInfo.needs`).
+* :class:`FlowTruth` (:func:`check_truth`): one batch's ground truth, checked once and passed as
+  the ``target`` of every prediction scored on that batch (the occupancy-flow table's rows), so
+  that the work on the truth alone (the AUC histograms' cell categories, the soft-IoU's truth
+  sums, the moving cells of the true flow, the origin's gate) is done once per batch, not once
+  per row. The states are the same sums either way.
 """
 
 from __future__ import annotations

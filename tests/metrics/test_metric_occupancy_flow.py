@@ -436,6 +436,39 @@ def test_collection_horizons_steps_and_skipping() -> None:
         OccupancyFlowMetrics(metrics=["nope"])
 
 
+def test_a_shared_truth_scores_several_predictions_as_their_own_inputs_do() -> None:
+    """The table's rows share one checked FlowTruth per batch: each row's sums equal those of
+    the same row fed its own tensors (the first steps of a longer truth included)."""
+    from ogm_lightning.metrics.occupancy_flow import check_truth
+
+    preds, target, pred_flow, true_flow, observed, origin = scene(60)
+    others = [(preds.flip(-1), pred_flow * 0.5), (preds.roll(1, -2), torch.zeros_like(pred_flow))]
+    truth = check_truth("test", 4, target, observed=observed, true_flow=true_flow, origin=origin)
+    for p, f in [(preds, pred_flow), *others]:
+        for steps in (4, 3):
+            shared, own = (
+                OccupancyFlowMetrics(horizons=(steps,)),
+                OccupancyFlowMetrics(horizons=(steps,)),
+            )
+            shared.update(p, truth, pred_flow=f)
+            own.update(
+                p, target, origin=origin, pred_flow=f, true_flow=true_flow, observed=observed
+            )
+            for state in own._defaults:
+                torch.testing.assert_close(
+                    getattr(shared, state), getattr(own, state), rtol=1e-12, atol=0
+                )
+    with pytest.raises(ShapeError, match="given beside a FlowTruth"):
+        OccupancyFlowMetrics(horizons=(4,)).update(
+            preds, truth, pred_flow=pred_flow, observed=observed
+        )
+    with pytest.raises(ShapeError, match="holds 4 steps"):
+        OccupancyFlowMetrics(horizons=(5,)).update(preds, truth, pred_flow=pred_flow)
+    bare = check_truth("test", 4, target, needs=(), grounded=False)
+    with pytest.raises(ShapeError, match="observed mask"):
+        OccupancyFlowMetrics(horizons=(4,), available=("observed",)).update(preds, bare)
+
+
 # ----------------------------------------------------------------------------- registry
 def test_the_registry_table_and_the_untouched_study_tables() -> None:
     assert metric_names("occupancy_flow") == FLOW_TABLE
