@@ -23,6 +23,7 @@ import argparse
 import statistics
 import sys
 import time
+from collections import defaultdict
 from collections.abc import Callable
 from pathlib import Path
 
@@ -213,57 +214,110 @@ def feed_flow_table(table: OccupancyFlowTable, p: dict) -> None:
         table.update("__model__" if row == "model" else row, "long", pred[:, :, 0], fb, flow)
 
 
+class PartTimer:
+    """Process CPU seconds spent in wrapped callables, summed per part."""
+
+    def __init__(self) -> None:
+        self.cpu: dict[str, float] = defaultdict(float)
+
+    def wrap(self, part: str | Callable[[tuple], str], fn: Callable) -> Callable:
+        def timed(*args, **kwargs):
+            c0 = time.process_time()
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                key = part(args) if callable(part) else part
+                self.cpu[key] += time.process_time() - c0
+
+        return timed
+
+
+def instrumented_pass(spec: EvalSpec, batches: list[dict[str, torch.Tensor]]) -> dict[str, float]:
+    """One test pass with the table, the CPU time of each of its parts: the study's collections
+    of every row, and the table's work (the warp's per-step flow, the ground truth, each
+    baseline's flow, each row's table metrics; the shared truth checks go to the first row)."""
+    from ogm_lightning.evaluation import evaluator as evaluator_module
+
+    ev = evaluator(spec, True)
+    timer = PartTimer()
+    for parts in (ev.model, *ev.baselines.values()):
+        for coll in parts.values():
+            if coll is not None:
+                coll.update = timer.wrap("study", coll.update)  # type: ignore[method-assign]
+    assert ev.flow is not None
+    ev.flow.update = timer.wrap(  # type: ignore[method-assign]
+        lambda args: f"metrics {'model' if args[0] == '__model__' else args[0]}", ev.flow.update
+    )
+    ev.flow_truth = timer.wrap("truth", ev.flow_truth)  # type: ignore[method-assign]
+    saved_flows = dict(evaluator_module.BASELINE_FLOWS)
+    saved_step = evaluator_module.per_step_flow
+    saved_batch = evaluator_module.FlowBatch.__dict__["from_sequence"]
+    try:
+        for name, fn in saved_flows.items():
+            evaluator_module.BASELINE_FLOWS[name] = timer.wrap(f"flow {name}", fn)
+        evaluator_module.per_step_flow = timer.wrap("flow model", saved_step)
+        evaluator_module.FlowBatch.from_sequence = timer.wrap(  # type: ignore[method-assign]
+            "truth", evaluator_module.FlowBatch.from_sequence
+        )
+        c0 = time.process_time()
+        for b in batches:
+            feed_pass(ev, b)
+        timer.cpu["pass"] = time.process_time() - c0
+    finally:
+        evaluator_module.BASELINE_FLOWS.update(saved_flows)
+        evaluator_module.per_step_flow = saved_step
+        evaluator_module.FlowBatch.from_sequence = saved_batch
+    return dict(timer.cpu)
+
+
 def test_pass(args: argparse.Namespace) -> None:
     spec = pass_spec()
     batches = make_pass_batches(args.pass_sequences, args.pass_batch)
     prepared = prepared_rows(spec, batches)
-
-    sets: dict[str, tuple[Callable[[], object], Callable[[object, dict], None], list]] = {
-        "study metrics, 3 rows": (lambda: study_rows(spec), feed_study_rows, prepared),
-        "occupancy-flow metrics, 3 rows": (flow_table_rows, feed_flow_table, prepared),
-        "pass without the table": (lambda: evaluator(spec, False), feed_pass, batches),
-        "pass with the table, 3 rows": (lambda: evaluator(spec, True), feed_pass, batches),
-        "pass with the table, model row": (
-            lambda: evaluator(spec, True, model_row_only=True),
-            feed_pass,
-            batches,
-        ),
+    alone = {
+        "study metrics, 3 rows": (lambda: study_rows(spec), feed_study_rows),
+        "occupancy-flow metrics, 3 rows": (flow_table_rows, feed_flow_table),
     }
-    times: dict[str, list[tuple[float, float]]] = {k: [] for k in sets}
+    runs: list[dict[str, float]] = []
     for _ in range(args.repeats):
-        for k, (make, feed, data) in sets.items():
-            times[k].append(timed_pass(make, feed, data))
-    cpu = {k: statistics.median(c for c, _ in v) for k, v in times.items()}
-    wall = {k: statistics.median(w for _, w in v) for k, v in times.items()}
-    base = "pass without the table"
-    for k, row in (
-        ("table overhead, 3 rows", "pass with the table, 3 rows"),
-        ("table overhead, model row", "pass with the table, model row"),
-    ):
-        # per repeat (passes of one repeat ran side by side), then the median
-        cpu[k] = statistics.median(a[0] - b[0] for a, b in zip(times[row], times[base]))
-        wall[k] = statistics.median(a[1] - b[1] for a, b in zip(times[row], times[base]))
-    ref = "study metrics, 3 rows"
+        run = instrumented_pass(spec, batches)
+        for k, (make, feed) in alone.items():
+            run[k] = timed_pass(make, feed, prepared)[0]
+        runs.append(run)
+    rows = ("model", *BASELINES)
+    for run in runs:
+        run["table, model row"] = run["flow model"] + run["truth"] + run["metrics model"]
+        run["table, 3 rows"] = run["table, model row"] + sum(
+            run[f"flow {r}"] + run[f"metrics {r}"] for r in BASELINES
+        )
+    # every share is a ratio within one pass, then the median over the passes
+    share = {k: statistics.median(100 * r[k] / r["study"] for r in runs) for k in runs[0]}
+    cpu = {k: statistics.median(r[k] for r in runs) for k in runs[0]}
     print()
     print(
         f"test pass: {args.pass_sequences} sequences of {CONTEXT} + {STEPS} x {GRID} x {GRID}, "
-        f"batches of {args.pass_batch}, rows model / {' / '.join(BASELINES)}, median of "
-        f"{args.repeats} passes"
+        f"batches of {args.pass_batch}, rows {' / '.join(rows)}, median of {args.repeats} "
+        "passes; process CPU time, shares of the study's metrics of the same pass"
     )
-    print(f"{'what':42s} {'CPU s':>8s} {'/ study':>8s} {'wall s':>8s} {'/ study':>8s}")
-    for k in (
-        ref,
-        "occupancy-flow metrics, 3 rows",
-        base,
-        "pass with the table, 3 rows",
-        "pass with the table, model row",
-        "table overhead, 3 rows",
-        "table overhead, model row",
-    ):
-        print(
-            f"{k:42s} {cpu[k]:8.2f} {100 * cpu[k] / cpu[ref]:6.1f} % "
-            f"{wall[k]:8.2f} {100 * wall[k] / wall[ref]:6.1f} %"
-        )
+    print(f"{'part of the pass with the table':48s} {'CPU s':>8s} {'/ study':>8s}")
+    lines = [
+        ("study", "the study's metrics, 3 rows"),
+        ("pass", "the whole pass (predictions, baselines, both tables)"),
+        ("truth", "table: ground truth (object truth, flows, masks)"),
+        ("flow model", "table: the warp's per-step flow"),
+        *((f"flow {r}", f"table: the {r} baseline's flow") for r in BASELINES),
+        *((f"metrics {r}", f"table: metrics of the {r} row") for r in rows),
+        ("table, model row", "table with the model row only"),
+        ("table, 3 rows", "table with all 3 rows"),
+    ]
+    for key, label in lines:
+        print(f"{label:48s} {cpu[key]:8.2f} {share[key]:6.1f} %")
+    print()
+    print("inputs prepared beforehand (the metrics alone)")
+    ref = "study metrics, 3 rows"
+    for k in alone:
+        ratio = statistics.median(100 * r[k] / r[ref] for r in runs)
+        print(f"{k:48s} {cpu[k]:8.2f} {ratio:6.1f} %")
 
 
 def metrics_alone(args: argparse.Namespace) -> None:

@@ -245,7 +245,7 @@ def per_step_flow(cumulative: Tensor, iterations: int = 4) -> Tensor:
     prev = cumulative[:, :-1].reshape(b * (s - 1), 2, h, w)
     y = source + prev
     for _ in range(iterations):
-        y = source + _sample(prev, y)
+        y = _sample(prev, y).add_(source)
     return torch.cat((cumulative[:, :1], (pos - y).reshape(b, s - 1, 2, h, w)), dim=1)
 
 
