@@ -189,7 +189,7 @@ def bucket_offsets(categories: Tensor, n_categories: int, n_thresholds: int) -> 
     """
     t, n = categories.shape[1], int(n_thresholds)
     step = torch.arange(t, device=categories.device, dtype=torch.int32) * (n_categories * n) - 1
-    return torch.mul(categories.to(torch.int32), n).add_(step.view(1, t, 1, 1))
+    return torch.add(step.view(1, t, 1, 1), categories.to(torch.int32), alpha=n)
 
 
 def bucket_histograms(

@@ -171,22 +171,18 @@ class FlowTruth:
 
         return self._cached(("origin", above), make)
 
-    def soft_iou_truth(self, dtype: torch.dtype) -> tuple[Tensor, Tensor]:
-        """The soft-IoU's ground-truth side: ``(B T, K, H W)`` rows ``[g, g * observed]`` (``K =
-        1`` without a mask) in ``dtype``, and their ``(T, K)`` float64 sums over the batch and
-        the cells."""
+    def soft_iou_truth(self, dtype: torch.dtype) -> tuple[list[Tensor], Tensor]:
+        """The soft-IoU's ground-truth side: the grids ``[g, g * observed]`` (``[g]`` without a
+        mask) as ``(B T, 1, H W)`` rows in ``dtype``, and their ``(T, K)`` float64 sums over the
+        batch and the cells."""
 
-        def make() -> tuple[Tensor, Tensor]:
+        def make() -> tuple[list[Tensor], Tensor]:
             g = self.target.to(dtype)
             b, t, h, w = g.shape
-            k = 1 if self.observed is None else 2
-            matrix = g.new_empty(b, t, k, h, w)
-            matrix[:, :, 0] = g
-            if self.observed is not None:
-                torch.mul(g, self.observed, out=matrix[:, :, 1])
-            matrix = matrix.reshape(b * t, k, h * w)
-            sums = matrix.sum(-1).reshape(b, t, k).to(_F64).sum(0)
-            return matrix, sums
+            grids = [g] if self.observed is None else [g, g * self.observed]
+            rows = [x.reshape(b * t, 1, h * w) for x in grids]
+            sums = torch.stack([x.sum((2, 3)) for x in grids], dim=-1).to(_F64).sum(0)
+            return rows, sums
 
         return self._cached(("iou", dtype), make)
 
@@ -247,7 +243,10 @@ class FlowInputs:
         key = ("hist", grounded, above, n)
         if key not in self._cache:
             offsets = self.truth.bucket_offsets(above, n)
-            self._cache[key] = FF.bucket_histograms(self.scores(grounded), offsets, 3, n)
+            hist = FF.bucket_histograms(self.scores(grounded), offsets, 3, n)
+            # any histogram counts every cell of each category: the positives come with it
+            self.truth._cache.setdefault(("positives", above), hist[:, 1:].sum(-1))
+            self._cache[key] = hist
         return self._cache[key]
 
     def origin_hits(self, above: float) -> Tensor:
@@ -261,9 +260,11 @@ class FlowInputs:
         if key not in self._cache:
             p = self.scores(grounded)
             b, t, h, w = p.shape
-            matrix, g_sums = self.truth.soft_iou_truth(p.dtype)
-            # one batched product per grid gives sum p g (and sum p g_observed)
-            dots = torch.bmm(p.reshape(b * t, 1, h * w), matrix.mT)
+            rows, g_sums = self.truth.soft_iou_truth(p.dtype)
+            # batched dot products per grid: sum p g (and sum p g_observed), the truth row
+            # transposed (the layout BLAS reads fastest here)
+            p_rows = p.reshape(b * t, 1, h * w)
+            dots = torch.cat([torch.bmm(p_rows, g.mT) for g in rows], dim=-1)
             dots = dots.reshape(b, t, -1).to(_F64).sum(0)
             p_sum = p.sum((2, 3)).to(_F64).sum(0)
             self._cache[key] = torch.cat((dots, p_sum[:, None], g_sums), dim=-1)
