@@ -2,19 +2,21 @@
 
 Run from the repository root: ``python benchmarks/occupancy_flow_metrics.py`` (``--quick`` for a
 smoke run). Every figure is the median of ``--repeats`` interleaved passes, as process CPU time
-(robust on a shared machine: time spent waiting for a core is left out) and as wall time.
+(robust on a shared machine: time spent waiting for a core is left out), and for the metric
+sets also as wall time.
 
 1. **Metrics alone:** ``update`` of each metric set over ``--sequences`` sequences of 15 future
    128 x 128 frames in batches of ``--batch``, with its share of the study collection's.
-2. **The test pass:** :class:`~ogm_lightning.evaluation.TestEvaluator` on
-   ``--pass-sequences`` sequences of 5 + 15 frames of 128 x 128 in batches of ``--pass-batch``
-   (one occupancy channel, the dynamic classes as evaluation-only channels, an ego footprint,
-   moving ego poses, a warp model's flow, a true flow and observed codes), scored with the
-   study's metrics and the rows model, Persistence and the ego-motion baseline. The table's
-   overhead is the pass with the occupancy-flow table minus the pass without it (all three
-   rows with every metric, or the model's row only), given as a share of the study's metrics
-   of the same three rows (their collections fed the same predictions); the table's metrics
-   alone (inputs prepared beforehand) and the pass without the table are shown beside.
+2. **The test pass:** :class:`~ogm_lightning.evaluation.TestEvaluator` with the occupancy-flow
+   table on ``--pass-sequences`` sequences of 5 + 15 frames of 128 x 128 in batches of
+   ``--pass-batch`` (one occupancy channel, the dynamic classes as evaluation-only channels, an
+   ego footprint, moving ego poses, a warp model's flow, a true flow and observed codes), scored
+   with the study's metrics and the rows model, Persistence and the ego-motion baseline. Each
+   part of the pass is timed where it runs (the study's collections of the three rows; the
+   table's ground truth, the warp's per-step flow, each baseline's flow, each row's metrics) and
+   given as a share of the study's metrics of the same pass; the table with all three rows and
+   with the model's row only are sums of these parts. The study's collections and the table's
+   metrics alone, on inputs prepared beforehand, are timed between the passes.
 """
 
 from __future__ import annotations
@@ -141,12 +143,8 @@ def pass_spec() -> EvalSpec:
     )
 
 
-def evaluator(spec: EvalSpec, table: bool, model_row_only: bool = False) -> TestEvaluator:
-    ev = TestEvaluator(spec, context=CONTEXT, baselines=list(BASELINES), flow_table=table)
-    if model_row_only:
-        assert ev.flow is not None
-        ev.flow.baselines = []  # the baselines keep their study rows, lose their table rows
-    return ev
+def evaluator(spec: EvalSpec, table: bool) -> TestEvaluator:
+    return TestEvaluator(spec, context=CONTEXT, baselines=list(BASELINES), flow_table=table)
 
 
 def feed_pass(ev: TestEvaluator, b: dict[str, torch.Tensor]) -> None:
