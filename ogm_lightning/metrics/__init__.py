@@ -65,9 +65,11 @@ from ogm_lightning.metrics.occupancy_flow import (
     FlowEPE,
     FlowGroundedAUC,
     FlowGroundedSoftIoU,
+    FlowTruth,
     OccupancyAUC,
     OccupancyFlowMetrics,
     PooledSoftIoU,
+    check_truth,
 )
 from ogm_lightning.metrics.registry import (
     METRIC_TABLES,
@@ -96,6 +98,7 @@ __all__ = [
     "FlowEPE",
     "FlowGroundedAUC",
     "FlowGroundedSoftIoU",
+    "FlowTruth",
     "ImageSimilarity",
     "KernelOptions",
     "MetricInfo",
@@ -111,6 +114,7 @@ __all__ = [
     "average_precision_exact",
     "build_metric_collection",
     "categorize",
+    "check_truth",
     "flow_epe",
     "flow_grounded_auc",
     "flow_grounded_soft_iou",
