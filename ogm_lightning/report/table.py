@@ -185,6 +185,8 @@ class MetricTable:
         ]
 
     def _note(self) -> str:
+        if all(is_pooled(m) for m in self.metrics):
+            return "pooled over every cell and step of the sequences (no spread over sequences)"
         if self.baseline is None:
             return "mean ± std over sequences"
         return (
@@ -287,9 +289,18 @@ def _metric_order(metrics: Sequence[str] | None, present: set[str]) -> tuple[str
     return tuple(metrics)
 
 
+def is_pooled(metric: str) -> bool:
+    """Whether ``metric`` is pooled over every cell and step of the sequences (the occupancy-flow
+    metrics, as the benchmark computes them): one value, no spread over sequences."""
+    return METRICS[metric].step_kernel is not None
+
+
 def format_stat(metric: str, mean: float, std: float) -> str:
-    """``"1.64 ± 1.07"`` with the metric's registered scale and decimals (MSE shown x10^2)."""
+    """``"1.64 ± 1.07"`` with the metric's registered scale and decimals (MSE shown x10^2); a
+    pooled metric (:func:`is_pooled`) is its value alone, ``"0.514"``."""
     col = METRICS[metric]
+    if is_pooled(metric):
+        return _num(mean * col.scale, col.digits)
     return f"{_num(mean * col.scale, col.digits)} ± {_num(std * col.scale, col.digits)}"
 
 

@@ -183,6 +183,13 @@ def test_join_reports_errors(tmp_path: Path) -> None:
 def test_format_helpers() -> None:
     assert format_stat("mse", 0.0164, 0.0107) == "1.64 ± 1.07"
     assert format_stat("ap", math.nan, math.nan) == "nan ± nan"
+    # a pooled occupancy-flow metric has one value and no spread over sequences
+    assert format_stat("occupancy_auc", 0.51449, math.nan) == "0.514"
+    flow = MetricTable.from_results(
+        {"m": {(5, "occupancy", "occupancy_auc"): {"mean": 0.5, "std": math.nan, "n": 3}}},
+        metrics=["occupancy_auc"],
+    )
+    assert "no spread over sequences" in flow.to_markdown() and "±" not in flow.to_markdown()
     assert format_change(None) == "—"
 
 
