@@ -1,15 +1,17 @@
 # CPU-sized default: a small PredRNN++ on the built-in synthetic world, a few minutes on 2 cores.
 # It moves the last observed frame once per horizon by the ego's motion (from the data set's ego
-# poses) plus a learned per-cell object flow, with nearest-cell resampling, and adds a bounded
-# correction (model.output: warp; untrained it is the ego-motion baseline; docs/output_modes.md,
-# docs/results/default_warp.md). Trained closed loop (sampling.start 0: the model always sees its own
-# predictions, as at test time) at lr 3e-4 for 6 epochs: at lr 3e-3, or with teacher forcing first,
-# training moved the model away from the baseline it starts at (docs/results/default_warp.md).
+# poses), with nearest-cell resampling, and learns a bounded correction for what appears, moves and
+# vanishes (model.output: warp, object_flow: false; untrained it is the ego-motion baseline;
+# docs/output_modes.md). The correction is trained with L2 and the occupied-vs-free balance of
+# beta 0.9999999 (occupied cells weigh 6.8 times free ones on this data set), closed loop
+# (sampling.start 0: the model always sees its own predictions, as at test time), at lr 3e-4 for
+# 6 epochs. Why these and not L1 or a learned object flow: docs/results/default_warp.md.
+# The data set carries the true flow (synthetic.flow), so the test's occupancy-flow table has EPE.
 # The study presets (experiment/study_gpu*) set output: direct.
 # Loaded automatically by `python -m ogm_lightning fit|validate|test|predict`, followed by
 # backbone/predrnnpp_cpu.yaml (the network: model.backbone) and trainer/callbacks.yaml (the one home
-# of the callbacks list); any --config or --key value given on the command line overrides them. GPU preset: experiment/study_gpu. How configs compose:
-# docs/configs.md.
+# of the callbacks list); any --config or --key value given on the command line overrides them.
+# GPU preset: experiment/study_gpu. How configs compose: docs/configs.md.
 seed_everything: 0
 trainer:
   accelerator: auto
@@ -29,7 +31,7 @@ model:
       channels: [occupancy]
       activation: identity
       loss: l2
-      class_balance: 0.9999997
+      class_balance: 0.9999999
   sampling:
     mode: linear
     start: 0.0
@@ -51,6 +53,7 @@ data:
   input_channels: [occupancy]
   synthetic:
     world: evidential
+    flow: true
     train: 300
     val: 40
     test: 100
