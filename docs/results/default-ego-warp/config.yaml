@@ -9,7 +9,7 @@ trainer:
   logger:
     class_path: lightning.pytorch.loggers.WandbLogger
     init_args:
-      name: J_cb7
+      name: L_exact
       save_dir: runs/default
       version: null
       offline: true
@@ -181,6 +181,7 @@ model:
   output_resample: nearest
   future_poses: false
   object_flow: false
+  flow_loss: null
   divergence_factor: 20.0
   output_band: 10000.0
 data:
@@ -210,7 +211,7 @@ data:
     cell_size: 0.3333333333333333
     seed: 0
     world_params: {}
-    flow: false
+    flow: true
   cache_dir: null
   validate: full
   generation_workers: null
