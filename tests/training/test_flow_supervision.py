@@ -115,32 +115,9 @@ def test_the_task_trains_its_flow_head_from_the_flow_loss():
     assert ego_head.net[-1].weight.grad is None or not ego_head.net[-1].weight.grad.any()
 
 
-def test_fit_with_flow_supervision_trains_and_saves_the_option(tmp_path):
-    out = tmp_path / "run"
-    run_cli(
-        "fit",
-        *TINY_MODEL,
-        "--run_dir", str(out),
-        "--data.synthetic.world=toy",
-        "--data.synthetic.train=4",
-        "--data.synthetic.val=4",
-        "--data.synthetic.test=2",
-        "--data.synthetic.test_long=2",
-        "--data.synthetic.grid_size=64",
-        "--data.synthetic.flow=true",
-        "--model.object_flow=true",
-        "--model.flow_loss=0.5",
-        "--trainer.max_epochs=1",
-        "--trainer.logger=false",
-        cwd=tmp_path,
-    )  # fmt: skip
-    assert (out / "checkpoints" / "last.ckpt").exists()
-    ckpt = torch.load(out / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=False)
-    assert ckpt["hyper_parameters"]["flow_loss"] == 0.5
-
-
-def test_fit_with_flow_supervision_without_true_flow_names_the_fix(tmp_path):
-    proc = run_cli(
+def _fit_with_flow_loss(tmp_path, flow: bool, *, check: bool = True):
+    """A tiny ``fit`` with ``model.flow_loss`` on a toy data set with or without its true flow."""
+    return run_cli(
         "fit",
         *TINY_MODEL,
         "--run_dir", str(tmp_path / "run"),
@@ -150,13 +127,24 @@ def test_fit_with_flow_supervision_without_true_flow_names_the_fix(tmp_path):
         "--data.synthetic.test=2",
         "--data.synthetic.test_long=2",
         "--data.synthetic.grid_size=64",
-        "--data.synthetic.flow=false",
+        f"--data.synthetic.flow={str(flow).lower()}",
         "--model.object_flow=true",
         "--model.flow_loss=0.5",
         "--trainer.max_epochs=1",
         "--trainer.logger=false",
         cwd=tmp_path,
-        check=False,
+        check=check,
     )  # fmt: skip
+
+
+def test_fit_with_flow_supervision_trains_and_saves_the_option(tmp_path):
+    _fit_with_flow_loss(tmp_path, True)
+    last = tmp_path / "run" / "checkpoints" / "last.ckpt"
+    ckpt = torch.load(last, map_location="cpu", weights_only=False)
+    assert ckpt["hyper_parameters"]["flow_loss"] == 0.5
+
+
+def test_fit_with_flow_supervision_without_true_flow_names_the_fix(tmp_path):
+    proc = _fit_with_flow_loss(tmp_path, False, check=False)
     assert proc.returncode != 0
     assert "data.synthetic.flow: true" in proc.stderr + proc.stdout
