@@ -14,6 +14,14 @@ args:
   trainer.logger: false
   model.sampling.decay_steps: 90
   model.lr: 0.003
+  # the settings these runs had, pinned against later changes of configs/default.yaml: L1 on an
+  # identity occupancy head, teacher forcing decaying from 1 to 0
+  model.heads: [{name: occupancy, channels: [occupancy], activation: identity, loss: l1}]
+  model.sampling.start: 1.0
+  model.sampling.end: 0.0
+  # the warp these runs had: a learned object flow, bilinear resampling
+  model.object_flow: true
+  model.output_resample: bilinear
 runs:
   - name: residual
     args: {model.output: residual, model.output_bound: gated}

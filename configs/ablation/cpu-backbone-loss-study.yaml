@@ -23,6 +23,13 @@ args:
   model.sampling.decay_steps: 240
   model.output: warp
   model.lr: 0.003
+  # the settings these runs had, pinned against later changes of configs/default.yaml: teacher
+  # forcing decaying from 1 to 0
+  model.sampling.start: 1.0
+  model.sampling.end: 0.0
+  # the warp these runs had: a learned object flow, bilinear resampling
+  model.object_flow: true
+  model.output_resample: bilinear
   data.train_samples: null  # a plain shuffle of the train split per epoch, as cpu-toy-loss-study
   data.short_test_split: test
 runs:

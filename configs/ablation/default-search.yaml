@@ -18,6 +18,11 @@ args:
   trainer.limit_train_batches: 16
   trainer.limit_val_batches: 2
   model.sampling.decay_steps: 90
+  # the settings these runs had, pinned against later changes of configs/default.yaml: L1 on an
+  # identity occupancy head, teacher forcing decaying from 1 to 0
+  model.heads: [{name: occupancy, channels: [occupancy], activation: identity, loss: l1}]
+  model.sampling.start: 1.0
+  model.sampling.end: 0.0
 runs:
   - name: base            # today's default values (lr 1e-3, L1, identity head)
   - name: lr1e-2
