@@ -12,15 +12,18 @@ out: runs/ablation/cpu-semantic-study
 baseline: occupancy
 args:
   trainer.logger.init_args.group: cpu-semantic-study  # W&B: apart from the GPU study's runs
-  model.output: direct  # the study's output and lr (configs/default.yaml's warp runs at 3e-3)
+  model.output: direct  # the study's output and lr (the warp rows below set their own)
   model.lr: 0.001
   data.synthetic.world: evidential
   data.batch_size: 8
   trainer.max_epochs: 20
   trainer.limit_train_batches: 16
   trainer.limit_val_batches: 5
-  # closed-loop for the last quarter of the 20 x 16 = 320 steps, as testing is (default.yaml's
-  # 400-step decay would still feed ground truth 20 % of the time at the end)
+  # the direct rows: teacher forcing decaying from 1 to 0 over the first 240 of the 20 x 16 = 320
+  # steps, so the last quarter is closed loop, as testing is (default.yaml trains closed loop
+  # throughout, as the warp rows do)
+  model.sampling.start: 1.0
+  model.sampling.end: 0.0
   model.sampling.decay_steps: 240
   # T = 5 on the 10-frame test split, T = 15 on the 20-frame test_long split, as the study
   data.short_test_split: test
@@ -33,18 +36,24 @@ runs:  # the rows of configs/experiment/head_ablation (heads, all trained with L
     configs: [experiment/head_ablation/separate]
   - name: separate_balanced
     configs: [experiment/head_ablation/separate_balanced]
-  # ... and the same heads in the warp output mode of configs/default.yaml (occupancy and class
-  # probabilities start from the last frame's and move along a predicted flow, plus a
-  # zero-initialised correction: Persistence at initialisation), at its lr
+  # ... and the same heads in the warp output of configs/default.yaml, with its settings:
+  # occupancy and class probabilities start from the last observed frame's, moved once per
+  # horizon by the ego motion from the data set's poses plus a learned object flow, resampled
+  # nearest, plus a zero-initialised correction (untrained it is the ego-motion baseline),
+  # trained closed loop (sampling start and end 0) at lr 3e-4
   - name: warp_occupancy
     configs: [experiment/head_ablation/occupancy]
-    args: {model.output: warp, model.lr: 0.003, trainer.logger.init_args.name: warp_occupancy}
+    args: {model.output: warp, model.output_resample: nearest, model.lr: 0.0003,
+           model.sampling.start: 0.0, model.sampling.end: 0.0, trainer.logger.init_args.name: warp_occupancy}
   - name: warp_semantic7
     configs: [experiment/head_ablation/semantic7]
-    args: {model.output: warp, model.lr: 0.003, trainer.logger.init_args.name: warp_semantic7}
+    args: {model.output: warp, model.output_resample: nearest, model.lr: 0.0003,
+           model.sampling.start: 0.0, model.sampling.end: 0.0, trainer.logger.init_args.name: warp_semantic7}
   - name: warp_separate
     configs: [experiment/head_ablation/separate]
-    args: {model.output: warp, model.lr: 0.003, trainer.logger.init_args.name: warp_separate}
+    args: {model.output: warp, model.output_resample: nearest, model.lr: 0.0003,
+           model.sampling.start: 0.0, model.sampling.end: 0.0, trainer.logger.init_args.name: warp_separate}
   - name: warp_separate_balanced
     configs: [experiment/head_ablation/separate_balanced]
-    args: {model.output: warp, model.lr: 0.003, trainer.logger.init_args.name: warp_separate_balanced}
+    args: {model.output: warp, model.output_resample: nearest, model.lr: 0.0003,
+           model.sampling.start: 0.0, model.sampling.end: 0.0, trainer.logger.init_args.name: warp_separate_balanced}

@@ -15,7 +15,7 @@ out: runs/ablation/cpu-toy-loss-study
 baseline: l1
 args:
   trainer.logger.init_args.group: cpu-toy-loss-study  # W&B: apart from the GPU study's runs
-  model.output: direct  # the study's output and lr (configs/default.yaml's warp runs at 3e-3)
+  model.output: direct  # the study's output and lr (the warp rows below set their own)
   model.lr: 0.001
   data.synthetic.world: toy
   data.batch_size: 8
@@ -25,8 +25,11 @@ args:
   trainer.max_epochs: 20
   trainer.limit_train_batches: 16
   trainer.limit_val_batches: 5
-  # closed-loop for the last quarter of the 20 x 16 = 320 steps, as testing is (default.yaml's
-  # 400-step decay would still feed ground truth 20 % of the time at the end)
+  # the direct rows: teacher forcing decaying from 1 to 0 over the first 240 of the 20 x 16 = 320
+  # steps, so the last quarter is closed loop, as testing is (default.yaml trains closed loop
+  # throughout, as the warp rows do)
+  model.sampling.start: 1.0
+  model.sampling.end: 0.0
   model.sampling.decay_steps: 240
   # T = 5 on the 10-frame test split, T = 15 on the 20-frame test_long split, as the study
   data.short_test_split: test
@@ -39,17 +42,22 @@ runs:  # the rows of configs/experiment/toy_study (heads, losses, the toy world)
     configs: [experiment/toy_study/sinkhorn]
   - name: sinkhorn_l1
     configs: [experiment/toy_study/sinkhorn_l1]
-  # ... and the same heads and losses in the warp output mode of configs/default.yaml (the last
-  # frame moved along a predicted flow plus a zero-initialised correction: Persistence at
-  # initialisation) at its lr. Sinkhorn alone is left out of the warp rows: the question asked of
-  # them is whether SSIM and Sinkhorn + L1 keep more objects than L1, and a Sinkhorn run costs
-  # four L1 runs.
+  # ... and the same heads and losses in the warp output of configs/default.yaml, with its
+  # settings: the last observed frame moved once per horizon by the ego motion from the data
+  # set's poses plus a learned object flow, resampled nearest, plus a zero-initialised correction
+  # (untrained it is the ego-motion baseline; the toy world's poses are all zero, so that baseline
+  # is Persistence there), trained closed loop (sampling start and end 0) at lr 3e-4. Sinkhorn
+  # alone is left out of the warp rows: the question asked of them is whether SSIM and
+  # Sinkhorn + L1 keep more objects than L1, and a Sinkhorn run costs four L1 runs.
   - name: warp_l1
     configs: [experiment/toy_study/l1]
-    args: {model.output: warp, model.lr: 0.003, trainer.logger.init_args.name: warp_l1}
+    args: {model.output: warp, model.output_resample: nearest, model.lr: 0.0003,
+           model.sampling.start: 0.0, model.sampling.end: 0.0, trainer.logger.init_args.name: warp_l1}
   - name: warp_ssim
     configs: [experiment/toy_study/ssim]
-    args: {model.output: warp, model.lr: 0.003, trainer.logger.init_args.name: warp_ssim}
+    args: {model.output: warp, model.output_resample: nearest, model.lr: 0.0003,
+           model.sampling.start: 0.0, model.sampling.end: 0.0, trainer.logger.init_args.name: warp_ssim}
   - name: warp_sinkhorn_l1
     configs: [experiment/toy_study/sinkhorn_l1]
-    args: {model.output: warp, model.lr: 0.003, trainer.logger.init_args.name: warp_sinkhorn_l1}
+    args: {model.output: warp, model.output_resample: nearest, model.lr: 0.0003,
+           model.sampling.start: 0.0, model.sampling.end: 0.0, trainer.logger.init_args.name: warp_sinkhorn_l1}

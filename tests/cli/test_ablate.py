@@ -237,7 +237,13 @@ def test_shipped_ablations_print_config(name: str, tmp_path: Path) -> None:
         assert cfg["run_dir"] == str(tmp_path / run.name)
         warp = run.name.startswith("warp_")
         assert cfg["model"]["output"] == ("warp" if warp else "direct")
-        assert cfg["model"]["lr"] == (0.003 if warp else 0.001)
+        assert cfg["model"]["lr"] == (0.0003 if warp else 0.001)
+        # the warp of configs/default.yaml (nearest resampling, closed loop throughout); the
+        # direct rows decay teacher forcing from 1 to 0
+        assert cfg["model"]["sampling"]["start"] == (0.0 if warp else 1.0)
+        assert cfg["model"]["sampling"]["end"] == 0.0
+        if warp:
+            assert cfg["model"]["output_resample"] == "nearest"
         row = rows[f"{study}/{run.name.removeprefix('warp_')}"]
         assert cfg["data"]["synthetic"]["world"] == row["world"]
         assert [h["loss"] for h in cfg["model"]["heads"]] == [row["loss"]] * len(row["heads"])
