@@ -6,20 +6,29 @@ the study's tables from them, with the thesis's values beside the rows that repr
 
 ``collect`` copies, per finished run (``ABLATE_DONE``): ``provenance.json`` (commit, exact
 commands; the repository root's absolute path is stripped, so its paths are relative to the
-repository root), ``config.yaml`` (the resolved config), ``tables/{metrics,metrics_extra,curves}.csv``,
-the last validation prediction grid (``grid.png``; the semantic maps ``semantic.png``
-where the run has one) and the test horizon curves (``horizon_curves.png``); plus the runner's
-``comparison*.{md,csv}``. Checkpoints and predictions stay in ``runs/``.
+repository root, and an ``out`` directory outside the repository is written as ``--out_as``),
+``config.yaml`` (the resolved config), ``tables/{metrics,metrics_extra,curves}.csv`` and, where
+the run's ``test`` wrote them, ``tables/metrics_paired.csv`` (the paired per-sequence comparison
+against each baseline) and ``tables/metrics_occupancy_flow.csv``; the last validation prediction
+grid (``grid.png``; the semantic maps ``semantic.png`` where the run has one) and the test horizon
+curves (``horizon_curves.png``); plus the runner's ``comparison*.{md,csv}``. Checkpoints and
+predictions stay in the ``out`` directory.
 
 ``tables`` reads only the collected files, so every number in ``docs/results/cpu_studies.md`` is
 reproducible from what is committed:
-- the study's four metrics with IS in the study's convention and the public code's beside it;
-- skill against Persistence (1 − model / Persistence, sign-adjusted: > 0 beats copying);
+- the study's four metrics with IS in the study's convention and the public code's beside it,
+  with a row for each baseline (Persistence; the ego-motion baseline where the runs' tests have
+  it);
+- skill against each baseline (1 − model / baseline, sign-adjusted: > 0 beats the baseline);
 - object recall, precision, blur and soft-IoU, and object recall per class: each test step's
   pooled recall (kept / objects over all sequences) averaged over steps 1–5 and 1–15 of
-  ``test_long``, for the model and for Persistence.
+  ``test_long``, for the model and for each baseline;
+- for the runs with a ``metrics_paired.csv``, the paired per-sequence differences against each
+  baseline (positive = the model better; :func:`baseline_table.paired_cell`).
 
-Every ``±`` is the std over the test sequences of the one training seed.
+Every ``±`` is the std over the test sequences of the one training seed. A run tested before the
+ego-motion baseline existed has no ``ego_motion`` row, and its skill row against Persistence is
+labelled ``skill``; the tables read it as ``skill/persistence``.
 """
 
 from __future__ import annotations
@@ -30,7 +39,8 @@ import math
 import shutil
 from pathlib import Path
 
-# the sibling script (this directory is on sys.path when a script here runs)
+# the sibling scripts (this directory is on sys.path when a script here runs)
+from baseline_table import paired_cell
 from class_recall import class_recall as pooled_class_recall
 
 # thesis Table 4.1 (toy world) and Table 4.3 (Waymo, L1 and L1 Semantic rows): (mean, std) of
@@ -76,10 +86,25 @@ STUDY_CLASS_AP: dict[int, dict[str, tuple[float, float]]] = {
 ROOT = Path(__file__).resolve().parents[3]
 CLASSES = ("vehicle", "pedestrian", "cyclist")
 SEMANTIC = ("free", "vehicle", "pedestrian", "cyclist", "static", "unknown")
+# the baseline rows of a test table, in the order of the tables, and their labels
+BASELINES = ("persistence", "ego_motion")
+LABELS = {"persistence": "Persistence", "ego_motion": "ego-motion baseline"}
+# the paired table's columns: (column prefix in metrics_paired.csv, label, scale)
+PAIRED = (
+    ("mse", "MSE ×10⁻²", 100.0),
+    ("is", "IS", 1.0),
+    ("ap", "AP", 1.0),
+    ("accuracy", "Accuracy", 1.0),
+    ("object_recall", "object recall %", 100.0),
+    ("object_precision", "object precision %", 100.0),
+    ("soft_iou", "soft-IoU %", 100.0),
+)
 
 
-def collect(src: Path, dest: Path) -> None:
-    """Copy the committed subset of ``src`` (a runner's ``out``) into ``dest``."""
+def collect(src: Path, dest: Path, out_as: str | None = None) -> None:
+    """Copy the committed subset of ``src`` (a runner's ``out``) into ``dest``; ``out_as``, when
+    given, replaces ``src``'s absolute path in the provenance (an ``out`` outside the
+    repository)."""
     dest.mkdir(parents=True, exist_ok=True)
     for f in sorted(src.glob("comparison*")):
         shutil.copy(f, dest / f.name)
@@ -89,10 +114,15 @@ def collect(src: Path, dest: Path) -> None:
         # the runner records absolute paths (ablation file, interpreter, configs): make them
         # relative to the repository root, so that the commands paste on another checkout
         text = (rd / "provenance.json").read_text()
+        if out_as is not None:
+            text = text.replace(str(src.resolve()), out_as)
         (out / "provenance.json").write_text(text.replace(f"{ROOT}/", ""))
         shutil.copy(rd / "config.yaml", out / "config.yaml")
         for name in ("metrics.csv", "metrics_extra.csv", "curves.csv"):
             shutil.copy(rd / "tables" / name, out / name)
+        for name in ("metrics_paired.csv", "metrics_occupancy_flow.csv"):
+            if (rd / "tables" / name).is_file():
+                shutil.copy(rd / "tables" / name, out / name)
         media = rd / "media"
         for kind, name in (("prediction_grid", "grid.png"), ("semantic_maps", "semantic.png")):
             grids = sorted((media / kind).glob("val_epoch*.png"))
@@ -134,13 +164,23 @@ def _study(value: tuple[float, float] | str | None, digits: int) -> str:
 
 
 def class_recall(curves: Path) -> dict[tuple[str, str], tuple[float, float]]:
-    """``{(model|persistence, class): (steps 1–5 mean, steps 1–15 mean)}`` of the pooled recall
+    """``{(model|<baseline>, class): (steps 1–5 mean, steps 1–15 mean)}`` of the pooled recall
     (:func:`class_recall.class_recall`), for the classes of :data:`CLASSES`."""
     return {
-        ("persistence" if run == "persistence" else "model", cls): means
+        (run if run in BASELINES else "model", cls): means
         for (run, cls), means in pooled_class_recall(curves).items()
         if cls in CLASSES
     }
+
+
+def _paired_rows(path: Path) -> dict[tuple[str, int], dict[str, float]]:
+    """``{(baseline, horizon): {column: value}}`` of a ``metrics_paired.csv`` (occupancy)."""
+    out: dict[tuple[str, int], dict[str, float]] = {}
+    for r in _rows(path):
+        if r["channel"] == "occupancy":
+            cols = {k: _f(v) for k, v in r.items() if k not in ("run", "horizon", "channel")}
+            out[(r["run"].removeprefix("paired/"), int(r["horizon"]))] = cols
+    return out
 
 
 def tables(root: Path, study: str, order: list[str] | None = None) -> str:
@@ -163,12 +203,35 @@ def tables(root: Path, study: str, order: list[str] | None = None) -> str:
     recall = {p.name: class_recall(p / "curves.csv") for p in runs}
 
     def pick(rows: list[dict[str, str]], who: str, t: int, ch: str = "occupancy"):
+        """The row of ``who`` ("model", a baseline or "skill/<baseline>") at ``t``, ``ch``."""
+        names = {who, "skill"} if who == "skill/persistence" else {who}
         for r in rows:
-            is_model = r["run"] not in ("persistence", "skill")
-            if (is_model if who == "model" else r["run"] == who) and int(r["horizon"]) == t:
+            is_model = r["run"] not in BASELINES and not r["run"].startswith("skill")
+            if (is_model if who == "model" else r["run"] in names) and int(r["horizon"]) == t:
                 if r["channel"] == ch:
                     return r
         return None
+
+    def source(table: dict[str, list[dict[str, str]]], who: str, t: int) -> str | None:
+        """The first run whose table has a row of baseline ``who`` at ``t``."""
+        return next((rd.name for rd in runs if pick(table[rd.name], who, t)), None)
+
+    # the baselines' rows come from the first run that has them; any run whose baseline row
+    # differs from it (another data set or code) is named below the tables
+    notes = []
+    for b in BASELINES:
+        for t in (5, 15):
+            first = source(metrics, b, t)
+            if first is None:
+                continue
+            ref_row = pick(metrics[first], b, t)
+            for rd in runs:
+                r = pick(metrics[rd.name], b, t)
+                if r and any(
+                    not math.isclose(_f(r[k]), _f(ref_row[k]), rel_tol=1e-4)
+                    for k in ("mse_mean", "ap_mean", "accuracy_mean")
+                ):
+                    notes.append(f"{LABELS[b]} at T = {t} differs in {rd.name} from {first}")
 
     def row(t: int, name: str, m: dict[str, str] | None, st: tuple | None) -> str:
         st = st or (None, None, None, None)
@@ -189,28 +252,37 @@ def tables(root: Path, study: str, order: list[str] | None = None) -> str:
         "|---|---|" + "---|" * (9 if ref_cols else 5),
     ]
     for t in (5, 15):
-        p = pick(metrics[runs[0].name], "persistence", t)
-        out.append(row(t, "Persistence", p, ("–",) * 4 if ref_cols else None))
+        for b in BASELINES:
+            first = source(metrics, b, t)
+            if first is not None:
+                p = pick(metrics[first], b, t)
+                out.append(row(t, LABELS[b], p, ("–",) * 4 if ref_cols else None))
         for rd in runs:
             m = pick(metrics[rd.name], "model", t)
             out.append(row(t, rd.name, m, STUDY.get(study, {}).get((t, rd.name))))
-    out.append("")
-    out.append(
-        "Skill against Persistence (1 − model / Persistence, sign-adjusted; > 0 beats copying "
-        "the last frame):"
-    )
-    out.append("")
-    out.append("| T | run | MSE | IS | AP | Accuracy | object recall | soft-IoU |")
-    out.append("|---|---|---|---|---|---|---|---|")
-    for t in (5, 15):
-        for rd in runs:
-            s = pick(metrics[rd.name], "skill", t)
-            e = pick(extra[rd.name], "skill", t)
-            out.append(
-                f"| {t} | {rd.name} | {_skill(s, 'mse')} | {_skill(s, 'is')} "
-                f"| {_skill(s, 'ap')} | {_skill(s, 'accuracy')} "
-                f"| {_skill(e, 'object_recall')} | {_skill(e, 'soft_iou')} |"
-            )
+    for b in BASELINES:
+        with_b = [rd for rd in runs if pick(metrics[rd.name], f"skill/{b}", 5)]
+        if not with_b:
+            continue
+        out.append("")
+        out.append(
+            f"Skill against the {LABELS[b]} (1 − model / baseline, sign-adjusted; > 0 beats it):"
+            if b != "persistence"
+            else "Skill against Persistence (1 − model / Persistence, sign-adjusted; > 0 beats "
+            "copying the last frame):"
+        )
+        out.append("")
+        out.append("| T | run | MSE | IS | AP | Accuracy | object recall | soft-IoU |")
+        out.append("|---|---|---|---|---|---|---|---|")
+        for t in (5, 15):
+            for rd in with_b:
+                s = pick(metrics[rd.name], f"skill/{b}", t)
+                e = pick(extra[rd.name], f"skill/{b}", t)
+                out.append(
+                    f"| {t} | {rd.name} | {_skill(s, 'mse')} | {_skill(s, 'is')} "
+                    f"| {_skill(s, 'ap')} | {_skill(s, 'accuracy')} "
+                    f"| {_skill(e, 'object_recall')} | {_skill(e, 'soft_iou')} |"
+                )
     out.append("")
     out.append(
         "Objects (the ego footprint left out) and blur; per-class recall is the pooled recall "
@@ -232,13 +304,16 @@ def tables(root: Path, study: str, order: list[str] | None = None) -> str:
         return " | ".join(vals)
 
     for t in (5, 15):
-        first = runs[0].name
-        p = pick(extra[first], "persistence", t)
-        out.append(
-            f"| {t} | Persistence | {_ms(p, 'object_recall', 100, 1)} "
-            f"| {_ms(p, 'object_precision', 100, 1)} | {_ms(p, 'blur', 100, 1)} "
-            f"| {_ms(p, 'soft_iou', 100, 1)} | {cls(recall[first], 'persistence', t)} |"
-        )
+        for b in BASELINES:
+            first = source(extra, b, t)
+            if first is None:
+                continue
+            p = pick(extra[first], b, t)
+            out.append(
+                f"| {t} | {LABELS[b]} | {_ms(p, 'object_recall', 100, 1)} "
+                f"| {_ms(p, 'object_precision', 100, 1)} | {_ms(p, 'blur', 100, 1)} "
+                f"| {_ms(p, 'soft_iou', 100, 1)} | {cls(recall[first], b, t)} |"
+            )
         for rd in runs:
             e = pick(extra[rd.name], "model", t)
             out.append(
@@ -253,13 +328,46 @@ def tables(root: Path, study: str, order: list[str] | None = None) -> str:
             out.append(f"AP of the semantic channels, T = {t}:")
             out.append("")
             names = " | ".join(rd.name for rd in semantic)
-            out.append(f"| class | {names} | Persistence | study (Table C.1, L1) |")
-            out.append("|---|" + "---|" * (len(semantic) + 2))
+            bases = [
+                (b, src)
+                for b in BASELINES
+                if (
+                    src := next(
+                        (r for r in semantic if pick(metrics[r.name], b, t, "vehicle")), None
+                    )
+                )
+            ]
+            labels = "".join(f" | {LABELS[b]}" for b, _ in bases)
+            out.append(f"| class | {names}{labels} | study (Table C.1, L1) |")
+            out.append("|---|" + "---|" * (len(semantic) + len(bases) + 1))
             for c in SEMANTIC:
                 vals = [_ms(pick(metrics[rd.name], "model", t, c), "ap") for rd in semantic]
-                p = pick(metrics[semantic[0].name], "persistence", t, c)
+                vals += [_ms(pick(metrics[src.name], b, t, c), "ap") for b, src in bases]
                 ref = _study(STUDY_CLASS_AP[t][c], 3)
-                out.append(f"| {c} | " + " | ".join(vals) + f" | {_ms(p, 'ap')} | {ref} |")
+                out.append(f"| {c} | " + " | ".join(vals) + f" | {ref} |")
+    with_paired = [rd for rd in runs if (rd / "metrics_paired.csv").is_file()]
+    if with_paired:
+        out.append("")
+        out.append(
+            "Paired per-sequence differences against each baseline (occupancy; positive = the "
+            "model better): mean ± std of the differences (share of sequences the model wins), "
+            "`better` / `worse` when |mean| > std, else `tie`:"
+        )
+        out.append("")
+        out.append("| T | run | against | " + " | ".join(label for _, label, _ in PAIRED) + " |")
+        out.append("|---|---|---|" + "---|" * len(PAIRED))
+        paired = {rd.name: _paired_rows(rd / "metrics_paired.csv") for rd in with_paired}
+        for t in (5, 15):
+            for rd in with_paired:
+                for b in BASELINES:
+                    stats = paired[rd.name].get((b, t))
+                    if stats is None:
+                        continue
+                    cells = [paired_cell(stats, key, scale) for key, _, scale in PAIRED]
+                    out.append(f"| {t} | {rd.name} | {LABELS[b]} | " + " | ".join(cells) + " |")
+    if notes:
+        out.append("")
+        out += [f"Note: {n}." for n in notes]
     return "\n".join(out)
 
 
@@ -269,6 +377,12 @@ def main() -> None:
     c = sub.add_parser("collect")
     c.add_argument("src", type=Path)
     c.add_argument("--dest", type=Path, default=None, help="default: docs/results/<src name>")
+    c.add_argument(
+        "--out_as",
+        default=None,
+        help="the path the provenance gives for src (default: src's absolute path), e.g. "
+        "runs/ablation/<study> for an out directory outside the repository",
+    )
     t = sub.add_parser("tables")
     t.add_argument("root", type=Path)
     t.add_argument("--runs", nargs="+", default=None, help="rows, in this order")
@@ -280,7 +394,7 @@ def main() -> None:
     )
     args = ap.parse_args()
     if args.cmd == "collect":
-        collect(args.src, args.dest or Path("docs/results") / args.src.name)
+        collect(args.src, args.dest or Path("docs/results") / args.src.name, args.out_as)
     else:
         name = args.root.name
         study = args.study or ("toy" if "toy" in name else "semantic" if "semantic" in name else "")
