@@ -4,15 +4,18 @@ the study's tables from them, with the thesis's values beside the rows that repr
     python docs/results/scripts/study_tables.py collect runs/ablation/cpu-toy-loss-study
     python docs/results/scripts/study_tables.py tables docs/results/cpu-toy-loss-study
 
-``collect`` copies, per finished run (``ABLATE_DONE``): ``provenance.json`` (commit, exact
-commands; the repository root's absolute path is stripped, so its paths are relative to the
-repository root, and an ``out`` directory outside the repository is written as ``--out_as``),
-``config.yaml`` (the resolved config), ``tables/{metrics,metrics_extra,curves}.csv`` and, where
-the run's ``test`` wrote them, ``tables/metrics_paired.csv`` (the paired per-sequence comparison
-against each baseline) and ``tables/metrics_occupancy_flow.csv``; the last validation prediction
-grid (``grid.png``; the semantic maps ``semantic.png`` where the run has one) and the test horizon
-curves (``horizon_curves.png``); plus the runner's ``comparison*.{md,csv}``. Checkpoints and
-predictions stay in the ``out`` directory.
+``collect`` copies, per finished run (``ABLATE_DONE``):
+- ``provenance.json`` (commit, exact commands) and ``config.yaml`` (the resolved config), the
+  repository root's absolute path stripped from both, so that their paths are relative to the
+  repository root, and an ``out`` directory outside the repository written as ``--out_as``;
+- ``tables/{metrics,metrics_extra,curves}.csv`` and, where the run's ``test`` wrote them,
+  ``tables/metrics_paired.csv`` (the paired per-sequence comparison against each baseline) and
+  ``tables/metrics_occupancy_flow.csv``;
+- the last validation prediction grid (``grid.png``; the semantic maps ``semantic.png`` where the
+  run has one) and the test horizon curves (``horizon_curves.png``);
+
+plus the runner's ``comparison*.{md,csv}``. Checkpoints and predictions stay in the ``out``
+directory.
 
 ``tables`` reads only the collected files, so every number in ``docs/results/cpu_studies.md`` is
 reproducible from what is committed:
@@ -111,13 +114,13 @@ def collect(src: Path, dest: Path, out_as: str | None = None) -> None:
     for rd in sorted(p for p in src.iterdir() if (p / "ABLATE_DONE").is_file()):
         out = dest / rd.name
         out.mkdir(exist_ok=True)
-        # the runner records absolute paths (ablation file, interpreter, configs): make them
-        # relative to the repository root, so that the commands paste on another checkout
-        text = (rd / "provenance.json").read_text()
-        if out_as is not None:
-            text = text.replace(str(src.resolve()), out_as)
-        (out / "provenance.json").write_text(text.replace(f"{ROOT}/", ""))
-        shutil.copy(rd / "config.yaml", out / "config.yaml")
+        # the runner records absolute paths (ablation file, interpreter, configs, run_dir): make
+        # them relative to the repository root, so that the commands paste on another checkout
+        for name in ("provenance.json", "config.yaml"):
+            text = (rd / name).read_text()
+            if out_as is not None:
+                text = text.replace(str(src.resolve()), out_as)
+            (out / name).write_text(text.replace(f"{ROOT}/", ""))
         for name in ("metrics.csv", "metrics_extra.csv", "curves.csv"):
             shutil.copy(rd / "tables" / name, out / name)
         for name in ("metrics_paired.csv", "metrics_occupancy_flow.csv"):
