@@ -215,26 +215,27 @@ def tables(root: Path, study: str, order: list[str] | None = None) -> str:
                     return r
         return None
 
-    def source(table: dict[str, list[dict[str, str]]], who: str, t: int) -> str | None:
-        """The first run whose table has a row of baseline ``who`` at ``t``."""
-        return next((rd.name for rd in runs if pick(table[rd.name], who, t)), None)
-
-    # the baselines' rows come from the first run that has them; any run whose baseline row
-    # differs from it (another data set or code) is named below the tables
-    notes = []
-    for b in BASELINES:
-        for t in (5, 15):
-            first = source(metrics, b, t)
-            if first is None:
+    def sources(b: str, t: int) -> list[tuple[str, list[str]]]:
+        """``[(label, runs)]``: the runs whose tests have baseline ``b`` at ``t``, grouped by
+        equal baseline rows (occupancy MSE, AP and Accuracy to a relative 1e-6); one group is
+        labelled by the baseline, several (tests on other code or data) also by their runs."""
+        groups: list[tuple[dict[str, str], list[str]]] = []
+        for rd in runs:
+            r = pick(metrics[rd.name], b, t)
+            if r is None:
                 continue
-            ref_row = pick(metrics[first], b, t)
-            for rd in runs:
-                r = pick(metrics[rd.name], b, t)
-                if r and any(
-                    not math.isclose(_f(r[k]), _f(ref_row[k]), rel_tol=1e-4)
+            for ref_row, names in groups:
+                if all(
+                    math.isclose(_f(r[k]), _f(ref_row[k]), rel_tol=1e-6)
                     for k in ("mse_mean", "ap_mean", "accuracy_mean")
                 ):
-                    notes.append(f"{LABELS[b]} at T = {t} differs in {rd.name} from {first}")
+                    names.append(rd.name)
+                    break
+            else:
+                groups.append((r, [rd.name]))
+        if len(groups) == 1:
+            return [(LABELS[b], groups[0][1])]
+        return [(f"{LABELS[b]} (tests of {', '.join(names)})", names) for _, names in groups]
 
     def row(t: int, name: str, m: dict[str, str] | None, st: tuple | None) -> str:
         st = st or (None, None, None, None)
@@ -256,10 +257,9 @@ def tables(root: Path, study: str, order: list[str] | None = None) -> str:
     ]
     for t in (5, 15):
         for b in BASELINES:
-            first = source(metrics, b, t)
-            if first is not None:
-                p = pick(metrics[first], b, t)
-                out.append(row(t, LABELS[b], p, ("–",) * 4 if ref_cols else None))
+            for label, names in sources(b, t):
+                p = pick(metrics[names[0]], b, t)
+                out.append(row(t, label, p, ("–",) * 4 if ref_cols else None))
         for rd in runs:
             m = pick(metrics[rd.name], "model", t)
             out.append(row(t, rd.name, m, STUDY.get(study, {}).get((t, rd.name))))
@@ -308,15 +308,13 @@ def tables(root: Path, study: str, order: list[str] | None = None) -> str:
 
     for t in (5, 15):
         for b in BASELINES:
-            first = source(extra, b, t)
-            if first is None:
-                continue
-            p = pick(extra[first], b, t)
-            out.append(
-                f"| {t} | {LABELS[b]} | {_ms(p, 'object_recall', 100, 1)} "
-                f"| {_ms(p, 'object_precision', 100, 1)} | {_ms(p, 'blur', 100, 1)} "
-                f"| {_ms(p, 'soft_iou', 100, 1)} | {cls(recall[first], b, t)} |"
-            )
+            for label, names in sources(b, t):
+                p = pick(extra[names[0]], b, t)
+                out.append(
+                    f"| {t} | {label} | {_ms(p, 'object_recall', 100, 1)} "
+                    f"| {_ms(p, 'object_precision', 100, 1)} | {_ms(p, 'blur', 100, 1)} "
+                    f"| {_ms(p, 'soft_iou', 100, 1)} | {cls(recall[names[0]], b, t)} |"
+                )
         for rd in runs:
             e = pick(extra[rd.name], "model", t)
             out.append(
@@ -331,21 +329,20 @@ def tables(root: Path, study: str, order: list[str] | None = None) -> str:
             out.append(f"AP of the semantic channels, T = {t}:")
             out.append("")
             names = " | ".join(rd.name for rd in semantic)
+            with_classes = {rd.name for rd in semantic}
             bases = [
-                (b, src)
+                (b, label, src)
                 for b in BASELINES
-                if (
-                    src := next(
-                        (r for r in semantic if pick(metrics[r.name], b, t, "vehicle")), None
-                    )
-                )
+                for label, names in sources(b, t)
+                if (src := next((n for n in names if n in with_classes), None))
+                and pick(metrics[src], b, t, "vehicle")
             ]
-            labels = "".join(f" | {LABELS[b]}" for b, _ in bases)
+            labels = "".join(f" | {label}" for _, label, _ in bases)
             out.append(f"| class | {names}{labels} | study (Table C.1, L1) |")
             out.append("|---|" + "---|" * (len(semantic) + len(bases) + 1))
             for c in SEMANTIC:
                 vals = [_ms(pick(metrics[rd.name], "model", t, c), "ap") for rd in semantic]
-                vals += [_ms(pick(metrics[src.name], b, t, c), "ap") for b, src in bases]
+                vals += [_ms(pick(metrics[src], b, t, c), "ap") for b, _, src in bases]
                 ref = _study(STUDY_CLASS_AP[t][c], 3)
                 out.append(f"| {c} | " + " | ".join(vals) + f" | {ref} |")
     with_paired = [rd for rd in runs if (rd / "metrics_paired.csv").is_file()]
@@ -368,9 +365,6 @@ def tables(root: Path, study: str, order: list[str] | None = None) -> str:
                         continue
                     cells = [paired_cell(stats, key, scale) for key, _, scale in PAIRED]
                     out.append(f"| {t} | {rd.name} | {LABELS[b]} | " + " | ".join(cells) + " |")
-    if notes:
-        out.append("")
-        out += [f"Note: {n}." for n in notes]
     return "\n".join(out)
 
 
