@@ -142,27 +142,15 @@ trainer:
   model_registry: null
 model:
   backbone:
-    name: predrnnpp
-    num_hidden:
-    - 16
-    - 16
-    filter_size: 3
-    patch_size: 4
-    layer_norm: false
-    compile: false
-    hid_s: 16
-    hid_t: 64
-    n_s: 4
-    n_t: 4
-    mlp_ratio: 4.0
-    spatio_kernel: 3
-    decouple_beta: 0.1
-    divergence_alpha: 0.1
-    attention_horizon: 2
-    attention_heads: 1
-    attention_key: 0.25
-    attention_value: 0.25
-    attention_max_distance: 32
+    class_path: ogm_lightning.PredRNNpp
+    init_args:
+      num_hidden:
+      - 16
+      - 16
+      filter_size: 3
+      patch_size: 4
+      layer_norm: false
+      compile: false
   heads:
   - name: occupancy
     channels:
@@ -192,11 +180,11 @@ model:
   loss_frames: all
   sampling:
     mode: linear
-    start: 1.0
+    start: 0.0
     end: 0.0
     decay_steps: 240
     reverse_alpha: 500.0
-  lr: 0.003
+  lr: 0.0003
   lr_decay: 0.977
   weight_decay: 0.0
   test_horizons: null
@@ -207,6 +195,8 @@ model:
   clamp_predictions: true
   output: warp
   output_bound: gated
+  output_resample: nearest
+  future_poses: false
   divergence_factor: 20.0
   output_band: 10000.0
 data:
@@ -236,11 +226,13 @@ data:
     cell_size: 0.3333333333333333
     seed: 0
     world_params: {}
+    flow: false
   cache_dir: null
   validate: full
   generation_workers: null
   eval_channels: null
   train_samples: null
+  arrays: null
 run_dir: runs/ablation/cpu-semantic-study/warp_separate_balanced
 checkpoint:
   dirpath: null
