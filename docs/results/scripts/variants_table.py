@@ -12,7 +12,7 @@ Reads ``metrics_paired.csv`` and ``curves.csv`` of each variant's tables directo
 
 Usage::
 
-    python docs/results/scripts/variants_table.py [--baseline ego_motion] NAME=DIR [NAME=DIR ...]
+    python docs/results/scripts/variants_table.py [--baseline ego_motion] [--summary] NAME=DIR ...
 """
 
 from __future__ import annotations
@@ -37,7 +37,19 @@ def cell(stats: dict[str, float] | None, key: str, scale: float) -> str:
     return f"{text} worse" if -mean > std else text
 
 
-def table(variants: list[tuple[str, Path]], baseline: str) -> str:
+def _spread(values: list[float], scale: float) -> str:
+    """``+0.07 ± 0.03``: mean and sample std of the rows' mean differences (``—`` for fewer than
+    two)."""
+    if len(values) < 2:
+        return "—"
+    mean = sum(values) / len(values)
+    std = (sum((v - mean) ** 2 for v in values) / (len(values) - 1)) ** 0.5
+    return f"{mean * scale:+.3g} ± {std * scale:.2g}".replace("-", "−")
+
+
+def table(variants: list[tuple[str, Path]], baseline: str, summary: bool = False) -> str:
+    """The tables; with ``summary`` a last row gives, per metric, the mean ± std over the rows
+    (e.g. training seeds) of their mean paired differences."""
     lines = []
     recalls = {name: class_recall(d / "curves.csv") for name, d in variants}
     paired = {name: _paired(d) for name, d in variants}
@@ -63,6 +75,17 @@ def table(variants: list[tuple[str, Path]], baseline: str) -> str:
                     else f"{100 * (mine[index] - base[index]):+.1f}".replace("-", "−")
                 )  # fmt: skip
             lines.append("| " + " | ".join(cells) + " |")
+        if summary:
+            cells = ["mean ± std over the rows"]
+            for key, _, scale, _ in METRICS:
+                vals = [
+                    st[f"{key}_diff_mean"]
+                    for st in (paired[n].get((baseline, horizon)) for n, _ in variants)
+                    if st is not None and st.get(f"{key}_n")
+                ]
+                cells.append(_spread(vals, scale))
+            cells += ["—"] * len(CLASSES)
+            lines.append("| " + " | ".join(cells) + " |")
         lines.append("")
     return "\n".join(lines)
 
@@ -70,13 +93,14 @@ def table(variants: list[tuple[str, Path]], baseline: str) -> str:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--baseline", default="ego_motion")
+    ap.add_argument("--summary", action="store_true", help="add the mean ± std over the rows")
     ap.add_argument("variants", nargs="+", help="NAME=DIR, DIR a tables directory")
     args = ap.parse_args()
     variants = []
     for item in args.variants:
         name, _, d = item.partition("=")
         variants.append((name, Path(d)))
-    print(table(variants, args.baseline))
+    print(table(variants, args.baseline, args.summary))
 
 
 if __name__ == "__main__":
