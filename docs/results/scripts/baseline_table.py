@@ -54,7 +54,7 @@ def _rows(tables: Path) -> dict[tuple[str, int], dict[str, float]]:
     return out
 
 
-def _paired(tables: Path) -> dict[tuple[str, int], dict[str, float]]:
+def paired_rows(tables: Path) -> dict[tuple[str, int], dict[str, float]]:
     """``{(baseline, horizon): {column: value}}`` of ``metrics_paired.csv`` (occupancy), empty
     when the directory has none."""
     path = tables / "metrics_paired.csv"
@@ -95,7 +95,7 @@ def verdict(model: tuple[float, float], base: tuple[float, float], higher: bool)
 def table(tables: Path) -> str:
     """The Markdown tables of a run's ``tables/`` directory."""
     rows = _rows(tables)
-    paired = _paired(tables)
+    paired = paired_rows(tables)
     runs = list(dict.fromkeys(r for r, _ in rows))
     model, baselines = runs[0], runs[1:]
     recall = class_recall(tables / "curves.csv")

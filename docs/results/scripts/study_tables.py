@@ -43,7 +43,7 @@ import shutil
 from pathlib import Path
 
 # the sibling scripts (this directory is on sys.path when a script here runs)
-from baseline_table import paired_cell
+from baseline_table import paired_cell, paired_rows
 from class_recall import class_recall as pooled_class_recall
 
 # thesis Table 4.1 (toy world) and Table 4.3 (Waymo, L1 and L1 Semantic rows): (mean, std) of
@@ -174,16 +174,6 @@ def class_recall(curves: Path) -> dict[tuple[str, str], tuple[float, float]]:
         for (run, cls), means in pooled_class_recall(curves).items()
         if cls in CLASSES
     }
-
-
-def _paired_rows(path: Path) -> dict[tuple[str, int], dict[str, float]]:
-    """``{(baseline, horizon): {column: value}}`` of a ``metrics_paired.csv`` (occupancy)."""
-    out: dict[tuple[str, int], dict[str, float]] = {}
-    for r in _rows(path):
-        if r["channel"] == "occupancy":
-            cols = {k: _f(v) for k, v in r.items() if k not in ("run", "horizon", "channel")}
-            out[(r["run"].removeprefix("paired/"), int(r["horizon"]))] = cols
-    return out
 
 
 def tables(root: Path, study: str, order: list[str] | None = None) -> str:
@@ -356,7 +346,7 @@ def tables(root: Path, study: str, order: list[str] | None = None) -> str:
         out.append("")
         out.append("| T | run | against | " + " | ".join(label for _, label, _ in PAIRED) + " |")
         out.append("|---|---|---|" + "---|" * len(PAIRED))
-        paired = {rd.name: _paired_rows(rd / "metrics_paired.csv") for rd in with_paired}
+        paired = {rd.name: paired_rows(rd) for rd in with_paired}
         for t in (5, 15):
             for rd in with_paired:
                 for b in BASELINES:

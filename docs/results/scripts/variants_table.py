@@ -20,7 +20,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from baseline_table import CLASSES, METRICS, _paired
+from baseline_table import CLASSES, METRICS, paired_rows
 from class_recall import class_recall
 
 
@@ -52,7 +52,7 @@ def table(variants: list[tuple[str, Path]], baseline: str, summary: bool = False
     (e.g. training seeds) of their mean paired differences."""
     lines = []
     recalls = {name: class_recall(d / "curves.csv") for name, d in variants}
-    paired = {name: _paired(d) for name, d in variants}
+    paired = {name: paired_rows(d) for name, d in variants}
     horizons = sorted({h for p in paired.values() for _, h in p})
     for horizon in horizons:
         index = 0 if horizon == 5 else 1
